@@ -1,0 +1,146 @@
+"""Registry, options, failure handling, CLI."""
+
+import numpy as np
+import pytest
+from problems import activated_stack
+
+import tpqp
+from tpqp import BackendNotFound, ProblemError, SolverFailed, Status
+from tpqp.backends.registry import _REGISTRY
+from tpqp.cli import main
+
+
+def test_analytic_backends_are_available():
+    names = tpqp.available_backends()
+    assert "tp" in names and "icat" in names
+
+
+def test_unknown_backend_lists_installed():
+    with pytest.raises(
+        BackendNotFound, match=r"unknown backend 'nope'.*installed backends: .*icat"
+    ):
+        tpqp.solve(activated_stack(np.random.default_rng(0)), "nope")
+
+
+@pytest.fixture
+def fake_backends():
+    class NaNBackend(tpqp.Backend):
+        defaults = {"value": 0.0}
+
+        def solve(self, levels, n):
+            return tpqp.Solution(
+                ydot=np.full(n, np.nan), backend=self.name, options=dict(self.options)
+            )
+
+    tpqp.register_backend(
+        tpqp.BackendSpec(
+            "test-missing",
+            NaNBackend,
+            "needs a module",
+            requires=("no_such_module_tpqp",),
+            extra="nothing",
+        )
+    )
+    tpqp.register_backend(tpqp.BackendSpec("test-nan", NaNBackend, "returns NaN"))
+    yield
+    del _REGISTRY["test-missing"], _REGISTRY["test-nan"]
+
+
+def test_missing_backend_names_the_extra(fake_backends):
+    assert "test-missing" not in tpqp.available_backends()
+    assert tpqp.missing_backends()["test-missing"] == "nothing"
+    with pytest.raises(
+        BackendNotFound, match=r"no_such_module_tpqp.*pip install 'tpqp\[nothing\]'"
+    ):
+        tpqp.Solver("test-missing")
+
+
+def test_non_finite_answer_is_never_solved(fake_backends):
+    levels = activated_stack(np.random.default_rng(0))
+    with pytest.raises(SolverFailed, match="non_finite") as info:
+        tpqp.solve(levels, "test-nan")
+    assert info.value.solution.status is Status.NON_FINITE
+    solution = tpqp.solve(levels, "test-nan", on_failure="return")
+    assert solution.status is Status.NON_FINITE and not solution.ok
+
+
+@pytest.mark.parametrize(
+    "backend, options, words",
+    [
+        ("tp", {"bogus": 1}, r"unknown option\(s\) 'bogus'; valid options: damping, pinv"),
+        ("tp", {"pinv": "magic"}, "pinv='magic' is not one of 'exact', 'dls', 'svd'"),
+        ("tp", {"damping": -1.0}, "damping=-1.0 must be a finite number >= 0"),
+        ("tp", {"rtol": float("nan")}, "rtol"),
+        ("icat", {"reg_form": "both"}, "reg_form"),
+        ("icat", {"reg_threshold": 0.0}, "reg_threshold=0.0 must be a finite number > 0"),
+        ("icat", {"eta": -0.5}, "eta"),
+        ("icat", {"reg_max": "x"}, "reg_max"),
+    ],
+)
+def test_bad_options(backend, options, words):
+    with pytest.raises(ProblemError, match=words):
+        tpqp.Solver(backend, **options)
+
+
+def test_bad_on_failure():
+    with pytest.raises(ProblemError, match="on_failure"):
+        tpqp.Solver("tp", on_failure="ignore")
+
+
+def test_solution_diagnostics_recomputed_from_ydot():
+    levels = activated_stack(np.random.default_rng(3))
+    solution = tpqp.solve(levels, "icat")
+    assert solution.ok and solution.backend == "icat"
+    assert solution.options == {
+        "reg_form": "damped",
+        "reg_threshold": 0.01,
+        "reg_max": 0.01,
+        "eta": 1.0,
+    }
+    assert solution.solve_time > 0
+    for diag, level in zip(solution.levels, levels, strict=True):
+        expected = np.linalg.norm(level.activation * (level.xdot - level.J @ solution.ydot))
+        assert diag.residual == pytest.approx(expected, rel=1e-12)
+        assert diag.rows == level.m and diag.name == level.name
+    assert "icat: solved" in solution.summary()
+
+
+def test_violations_closed_form():
+    level = tpqp.Level(np.eye(3), lower=[0.0, -np.inf, 1.0], upper=[1.0, 0.0, 1.0])
+    ydot = np.array([2.0, 0.5, 0.0])  # 1 above, 0.5 above, 1 below
+    assert tpqp.violations([level], ydot)[0] == pytest.approx(np.sqrt(1 + 0.25 + 1))
+    off = tpqp.Level(
+        np.eye(3), lower=[0.0, -np.inf, 1.0], upper=[1.0, 0.0, 1.0], activation=[0.0, 1.0, 1.0]
+    )
+    assert tpqp.violations([off], ydot)[0] == pytest.approx(np.sqrt(0.25 + 1))
+
+
+def test_reusable_solver_gives_identical_answers():
+    rng = np.random.default_rng(9)
+    solver = tpqp.Solver("icat")
+    for _ in range(5):
+        levels = activated_stack(rng)
+        np.testing.assert_array_equal(solver.solve(levels).ydot, tpqp.solve(levels, "icat").ydot)
+
+
+def test_cli_demo_prints_every_backend(capsys):
+    assert main(["demo", "--repeat", "3"]) == 0
+    out = capsys.readouterr().out
+    for name in tpqp.available_backends():
+        assert f"\n{name} " in out
+    assert "n = 13, 5 levels" in out
+
+
+def test_cli_default_is_demo_and_list(capsys):
+    assert main([]) == 0
+    assert "demo hierarchy" in capsys.readouterr().out
+    assert main(["list"]) == 0
+    assert "icat" in capsys.readouterr().out
+
+
+def test_cli_bad_arguments(capsys):
+    assert main(["demo", "--backend", "nope"]) == 2
+    assert "unknown backend 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["demo", "--repeat", "-3"])
+    assert info.value.code == 2

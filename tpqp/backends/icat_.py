@@ -1,0 +1,119 @@
+"""``icat``: the regularized cascade with activations (Simetti & Casalino 2016, MATH.md 5).
+
+.. math::
+
+    X_k = J_k Q_{k-1}, \\quad W_k = X_k X_k^{\\#,A_k,Q_{k-1}}, \\quad
+    T_k = X_k^{\\#,A_k,I}
+
+    Q_k = Q_{k-1} (I - T_k X_k), \\quad
+    \\rho_k = \\rho_{k-1} + Q_{k-1} T_k W_k (\\bar{\\dot x}_k - J_k \\rho_{k-1})
+
+How it is computed (same numbers as :func:`tpqp.linalg.icat_pinv`, fewer
+flops and LAPACK calls):
+
+- ``T_k`` in thin form. With ``Y = A^{1/2} X`` and the eigen decomposition
+  ``Y Y^T = U S U^T`` (m x m instead of n x n), ``X^T A X = V S V^T`` with
+  ``V S^{1/2} = Y^T U``, hence
+  ``T = Y^T U diag(f(S)) U^T A^{3/2}``: no division by a singular value.
+  Eigenvalues of ``X^T A X`` outside ``range(Y^T)`` contribute nothing,
+  because ``X^T A A`` has no component there.
+- ``W_k`` needs the n x n eigen decomposition of
+  ``X^T A X + eta (I - Q)^T (I - Q)``, except while ``Q`` is still the
+  identity (first levels), where ``W_k = X_k T_k``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..level import Level
+from ..linalg import _check_reg, icat_spectral_map
+from ..solution import Solution
+from .registry import Backend, BackendSpec, register_backend
+
+_EPS = np.finfo(float).eps
+
+
+def _eigh(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigen decomposition of a symmetric matrix (LAPACK dsyevd, no checks)."""
+    s, V, info = lapack.dsyevd(M, lower=1)
+    if info != 0:  # pragma: no cover - LAPACK convergence failure
+        s, V = np.linalg.eigh(M)
+    return np.maximum(s, 0.0), V
+
+
+class ICAT(Backend):
+    """The iCAT cascade.
+
+    Options:
+        reg_form: ``"damped"`` (GRAAL-Lab/tpik: ``s / (s^2 + r(s))``) or
+            ``"additive"`` (the paper: ``1 / (s + p(s))``), see
+            :func:`tpqp.linalg.icat_spectral_map`.
+        reg_threshold: eigenvalue of ``M`` below which regularization starts.
+        reg_max: peak of the raised-cosine regularization.
+        eta: weight of ``(I - Q)^T (I - Q)`` in ``M``.
+
+    The defaults are tpik's (damped, 0.01, 0.01, 1.0). ``reg_form="additive",
+    reg_max=0, eta=0`` gives the classic cascade with weighted rows.
+    """
+
+    defaults = {"reg_form": "damped", "reg_threshold": 0.01, "reg_max": 0.01, "eta": 1.0}
+
+    def check_options(self) -> None:
+        self.form = self.choice("reg_form", ("damped", "additive"))
+        self.reg_threshold = self.number("reg_threshold", strict=True)
+        self.reg_max = self.number("reg_max")
+        self.eta = self.number("eta")
+        _check_reg(self.reg_threshold, self.reg_max, self.eta)
+
+    def _map(self, s: np.ndarray, tol: float) -> np.ndarray:
+        return icat_spectral_map(s, self.form, self.reg_threshold, self.reg_max, tol)  # type: ignore[arg-type]
+
+    def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        rho = np.zeros(n)
+        Q = np.eye(n)
+        identity = True  # Q is still exactly I
+        ranks: list[int | None] = []
+        for level in levels:
+            J, a = level.J, level.activation
+            m = J.shape[0]
+            if m == 0 or not a.any():
+                ranks.append(0)
+                continue
+            X = J if identity else J @ Q
+            sqrt_a = np.sqrt(a)
+            Y = sqrt_a[:, None] * X
+            s, U = _eigh(Y @ Y.T)
+            # Rank tolerance on eigenvalues (squared singular values), scaled by
+            # the level's own J: once higher levels used up the space, X is
+            # round-off and its own largest eigenvalue must not set the scale.
+            flat = J.ravel()
+            scale = float(flat @ flat)
+            tol = max(m, n) * _EPS * scale
+            f = self._map(s, tol)
+            ranks.append(m - int(np.searchsorted(s, tol, side="right")))  # s ascending
+            T = ((Y.T @ U) * f) @ (U.T * (a * sqrt_a))  # X^{#,A,I}, shape (n, m)
+            if identity:
+                W = X @ T
+            else:
+                IQ = -Q
+                IQ.flat[:: n + 1] += 1.0
+                M = X.T @ (a[:, None] * X) + self.eta * (IQ.T @ IQ)
+                s2, V = _eigh(M)
+                tol2 = n * _EPS * max(scale, float(s2[-1]))
+                XV = X @ V
+                W = (XV * self._map(s2, tol2)) @ (XV.T * (a * a))
+            error = level.xdot - J @ rho
+            QT = T if identity else Q @ T
+            rho = rho + QT @ (W @ error)
+            Q = Q - QT @ X
+            identity = False
+        return Solution(ydot=rho, backend=self.name, options=dict(self.options), ranks=ranks)
+
+
+register_backend(
+    BackendSpec("icat", ICAT, "iCAT regularized cascade with activations (Simetti & Casalino)")
+)

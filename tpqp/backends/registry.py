@@ -1,0 +1,251 @@
+"""The backend registry, the backend base class and the reusable solver.
+
+Each backend lives in its own module (``tp_.py``, ``icat_.py``, ...) and
+registers a :class:`BackendSpec`. A spec names the Python modules it needs;
+a backend whose modules are not installed stays listed as *missing* with the
+pip extra that brings it, so an unknown or unavailable name gets a helpful
+:class:`~tpqp.BackendNotFound`. Availability is checked with
+``importlib.util.find_spec``: registering never imports an optional solver,
+which keeps ``import tpqp`` light.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..exceptions import BackendNotFound, ProblemError, SolverFailed
+from ..level import Level, validate_hierarchy
+from ..solution import Solution, Status
+
+__all__ = [
+    "Backend",
+    "BackendSpec",
+    "register_backend",
+    "available_backends",
+    "missing_backends",
+    "get_spec",
+    "Solver",
+    "solve",
+]
+
+
+class Backend:
+    """Base class of every backend.
+
+    Subclasses declare their options and defaults in :attr:`defaults` and
+    implement :meth:`solve`. Options are checked once, at construction: an
+    unknown option or a bad value raises :class:`~tpqp.ProblemError`.
+
+    A backend instance may keep state between calls (factorizations, solver
+    objects, warm starts); :class:`Solver` holds one instance per solver.
+    """
+
+    defaults: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, name: str, **options: Any) -> None:
+        self.name = name
+        unknown = sorted(set(options) - set(self.defaults))
+        if unknown:
+            valid = ", ".join(sorted(self.defaults)) or "none"
+            raise ProblemError(
+                f"backend {name!r}: unknown option(s) {', '.join(map(repr, unknown))}; "
+                f"valid options: {valid}"
+            )
+        self.options: dict[str, Any] = {**self.defaults, **options}
+        self.check_options()
+
+    def check_options(self) -> None:
+        """Validate ``self.options``; raise :class:`ProblemError` on a bad value."""
+
+    def choice(self, option: str, allowed: Sequence[str]) -> str:
+        """Return option ``option``, checking it is one of ``allowed``."""
+        value = self.options[option]
+        if value not in allowed:
+            raise ProblemError(
+                f"backend {self.name!r}: option {option}={value!r} is not one of "
+                f"{', '.join(map(repr, allowed))}"
+            )
+        return str(value)
+
+    def number(self, option: str, *, minimum: float = 0.0, strict: bool = False) -> float:
+        """Return option ``option`` as a finite float ``>= minimum`` (``>`` if strict)."""
+        value = self.options[option]
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = float("nan")
+        ok = np.isfinite(number) and (number > minimum if strict else number >= minimum)
+        if not ok:
+            sign = ">" if strict else ">="
+            raise ProblemError(
+                f"backend {self.name!r}: option {option}={value!r} must be a finite number "
+                f"{sign} {minimum:g}"
+            )
+        return number
+
+    def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve a validated hierarchy of ``n`` variables."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """How to build a backend.
+
+    Attributes:
+        name: registry key, e.g. ``"icat"`` or ``"hqp-osqp"``.
+        factory: backend class, called as ``factory(name, **fixed, **options)``.
+        description: one line for listings.
+        requires: importable modules the backend needs.
+        extra: the pip extra of tpqp that installs them.
+        fixed: options the registry entry fixes (e.g. the QP solver).
+    """
+
+    name: str
+    factory: Callable[..., Backend]
+    description: str
+    requires: tuple[str, ...] = ()
+    extra: str | None = None
+    fixed: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def available(self) -> bool:
+        """All required modules are importable."""
+        return all(_module_available(module) for module in self.requires)
+
+    def create(self, **options: Any) -> Backend:
+        """Instantiate the backend with ``options`` on top of the fixed ones."""
+        clash = sorted(set(options) & {key for key, _ in self.fixed})
+        if clash:
+            raise ProblemError(
+                f"backend {self.name!r} fixes option(s) {', '.join(clash)}; "
+                "use the generic backend to choose them"
+            )
+        return self.factory(self.name, **dict(self.fixed), **options)
+
+
+_REGISTRY: dict[str, BackendSpec] = {}
+_MODULES: dict[str, bool] = {}
+
+
+def _module_available(module: str) -> bool:
+    if module not in _MODULES:
+        _MODULES[module] = importlib.util.find_spec(module) is not None
+    return _MODULES[module]
+
+
+def register_backend(spec: BackendSpec) -> BackendSpec:
+    """Add ``spec`` to the registry (a later spec of the same name replaces it)."""
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def available_backends() -> list[str]:
+    """Names of the backends whose dependencies are installed, in registry order."""
+    return [name for name, spec in _REGISTRY.items() if spec.available]
+
+
+def missing_backends() -> dict[str, str | None]:
+    """Registered backends that are not installed, with the extra that installs them."""
+    return {name: spec.extra for name, spec in _REGISTRY.items() if not spec.available}
+
+
+def get_spec(name: str) -> BackendSpec:
+    """The spec of an available backend.
+
+    Raises:
+        BackendNotFound: the name is unknown, or its solver is not installed;
+            the message lists the installed backends and the extra to install.
+    """
+    spec = _REGISTRY.get(name)
+    installed = ", ".join(available_backends())
+    if spec is None:
+        raise BackendNotFound(f"unknown backend {name!r}; installed backends: {installed}")
+    if not spec.available:
+        missing = ", ".join(m for m in spec.requires if not _module_available(m))
+        raise BackendNotFound(
+            f"backend {name!r} needs {missing}, which is not installed: "
+            f"pip install 'tpqp[{spec.extra}]'; installed backends: {installed}"
+        )
+    return spec
+
+
+class Solver:
+    """A backend instance that persists between control steps.
+
+    Reuses what the backend keeps between calls (solver objects,
+    factorizations, warm starts). ``tpqp.solve(levels, backend, **options)``
+    is ``Solver(backend, **options).solve(levels)``.
+
+    Args:
+        backend: registry name, see :func:`available_backends`.
+        on_failure: ``"raise"`` (default) raises :class:`~tpqp.SolverFailed`
+            when the solve did not succeed; ``"return"`` returns the failed
+            :class:`~tpqp.Solution`, whose ``ok`` is False.
+        **options: the backend's options.
+
+    Raises:
+        BackendNotFound: unknown or uninstalled backend.
+        ProblemError: unknown option or bad option value.
+    """
+
+    def __init__(self, backend: str = "icat", *, on_failure: str = "raise", **options: Any):
+        if on_failure not in ("raise", "return"):
+            raise ProblemError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+        self.on_failure = on_failure
+        self.spec = get_spec(backend)
+        self.backend = self.spec.create(**options)
+
+    @property
+    def name(self) -> str:
+        """The backend's registry name."""
+        return self.spec.name
+
+    def solve(self, levels: Sequence[Level]) -> Solution:
+        """Solve one hierarchy, highest priority first.
+
+        Raises:
+            ProblemError: the hierarchy is malformed.
+            SolverFailed: the solve failed and ``on_failure="raise"``.
+        """
+        n = validate_hierarchy(levels)
+        start = time.perf_counter()
+        solution = self.backend.solve(levels, n)
+        solution.solve_time = time.perf_counter() - start
+        solution._levels = levels
+        if solution.status is Status.SOLVED and not np.isfinite(solution.ydot).all():
+            solution.status = Status.NON_FINITE
+        if not solution.ok and self.on_failure == "raise":
+            where = "" if solution.failed_level is None else f" at level {solution.failed_level}"
+            by = f" ({solution.solver}: {solution.native_status})" if solution.solver else ""
+            raise SolverFailed(
+                f"backend {self.name!r} failed{where}{by}: {solution.status.value}",
+                level=solution.failed_level,
+                solver=solution.solver,
+                status=solution.native_status,
+                solution=solution,
+            )
+        return solution
+
+
+def solve(
+    levels: Sequence[Level], backend: str = "icat", *, on_failure: str = "raise", **options: Any
+) -> Solution:
+    """Solve a hierarchy with one backend.
+
+    Args:
+        levels: the levels, highest priority first.
+        backend: registry name, see :func:`available_backends`.
+        on_failure: ``"raise"`` or ``"return"``, see :class:`Solver`.
+        **options: the backend's options.
+
+    Returns:
+        The :class:`~tpqp.Solution`.
+    """
+    return Solver(backend, on_failure=on_failure, **options).solve(levels)

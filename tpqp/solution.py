@@ -1,0 +1,148 @@
+"""The result every backend returns."""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .level import Level
+
+__all__ = ["Status", "LevelDiagnostics", "Solution", "violations", "residuals"]
+
+
+class Status(enum.Enum):
+    """Outcome of a solve. Only :attr:`SOLVED` counts as a solution."""
+
+    SOLVED = "solved"
+    #: the solver stopped on a "solved inaccurate" or "almost solved" status
+    INACCURATE = "inaccurate"
+    #: iteration or time limit reached
+    MAX_ITER = "max_iter"
+    #: a hard level (or a constraint set) is infeasible
+    INFEASIBLE = "infeasible"
+    #: the answer holds NaN or infinity
+    NON_FINITE = "non_finite"
+    #: any other failure (solver error, unknown native status)
+    FAILED = "failed"
+
+
+def violations(levels: Sequence[Level], ydot: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per level, the norm of the bound violation of ``J ydot`` (MATH.md 7).
+
+    .. math:: \\| \\max(J y - u, 0) + \\max(l - J y, 0) \\|_2
+
+    Rows with activation 0 impose nothing and are not counted.
+
+    Args:
+        levels: the hierarchy.
+        ydot: control vector, shape (n,).
+
+    Returns:
+        Array of shape (len(levels),).
+    """
+    out = np.empty(len(levels))
+    for k, level in enumerate(levels):
+        Jy = level.J @ ydot
+        v = np.maximum(Jy - level.upper, 0.0) + np.maximum(level.lower - Jy, 0.0)
+        v[level.activation == 0.0] = 0.0
+        out[k] = np.linalg.norm(v)
+    return out
+
+
+def residuals(levels: Sequence[Level], ydot: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per level, the activation-weighted residual ``||A (xdot - J ydot)||``."""
+    return np.array([np.linalg.norm(lv.activation * (lv.xdot - lv.J @ ydot)) for lv in levels])
+
+
+@dataclass(frozen=True)
+class LevelDiagnostics:
+    """What a solution does at one level.
+
+    Attributes:
+        index: position in the hierarchy (0 = highest priority).
+        name: the level's name.
+        rows: number of rows.
+        residual: ``||A (xdot - J ydot)||``, the analytic backends' objective.
+        violation: bound violation of ``J ydot`` (see :func:`violations`).
+        rank: rank of the level seen by the backend (projected Jacobian),
+            when the backend knows it.
+    """
+
+    index: int
+    name: str
+    rows: int
+    residual: float
+    violation: float
+    rank: int | None
+
+
+@dataclass
+class Solution:
+    """Result of :func:`tpqp.solve` or :meth:`tpqp.Solver.solve`.
+
+    Attributes:
+        ydot: the control vector, shape (n,). When the solve failed and
+            ``partial`` is True, the last good partial answer.
+        backend: name of the backend that produced it.
+        status: outcome; only ``Status.SOLVED`` is a solution.
+        solve_time: wall time of the backend's solve [s].
+        build_time: time spent building the levels [s], when known.
+        options: the options the backend used (defaults filled in).
+        ranks: per level, the rank the backend saw, or None.
+        failed_level: index of the level whose solve failed, if any.
+        solver: solver that failed (QP backends), if any.
+        native_status: the solver's own status text, if any.
+        partial: ``ydot`` is a partial answer (levels before
+            ``failed_level`` only).
+        extras: what a backend alone knows.
+    """
+
+    ydot: NDArray[np.float64]
+    backend: str
+    status: Status = Status.SOLVED
+    solve_time: float = 0.0
+    build_time: float | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+    ranks: list[int | None] = field(default_factory=list)
+    failed_level: int | None = None
+    solver: str | None = None
+    native_status: str | None = None
+    partial: bool = False
+    extras: dict[str, Any] = field(default_factory=dict)
+    _levels: Sequence[Level] = field(default=(), repr=False, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        """True when the status is solved and ``ydot`` is finite."""
+        return self.status is Status.SOLVED and bool(np.isfinite(self.ydot).all())
+
+    @cached_property
+    def levels(self) -> list[LevelDiagnostics]:
+        """Per-level diagnostics, computed from ``ydot`` on first access."""
+        res = residuals(self._levels, self.ydot)
+        vio = violations(self._levels, self.ydot)
+        ranks = self.ranks or [None] * len(self._levels)
+        return [
+            LevelDiagnostics(k, lv.name, lv.m, float(res[k]), float(vio[k]), ranks[k])
+            for k, lv in enumerate(self._levels)
+        ]
+
+    def summary(self) -> str:
+        """One readable line per level."""
+        head = f"{self.backend}: {self.status.value}, {self.solve_time * 1e6:.1f} us"
+        if self.failed_level is not None:
+            head += f", failed at level {self.failed_level}"
+            if self.solver:
+                head += f" ({self.solver}: {self.native_status})"
+        rows = [
+            f"  [{d.index}] {d.name or '-':<20} rows={d.rows:<3} residual={d.residual:.3e} "
+            f"violation={d.violation:.3e} rank={d.rank}"
+            for d in self.levels
+        ]
+        return "\n".join([head, *rows])
