@@ -36,11 +36,11 @@ class TaskPriority(Backend):
             to the Frobenius norm of the level's own ``J`` (not of ``W``: once
             higher levels have used up the space, ``W`` is round-off whose
             largest singular value must not set the scale). Every form maps
-            singular values below it to zero. Default ``1e-10``: the projector ``Q`` carries round-off
-            that grows with depth (about ``eps / sigma_min`` per level), and a
-            level whose space the higher levels used up must see rank 0, not
-            the rank of that round-off (``max(m, n) * eps`` is too tight for
-            that on 6-level stacks).
+            singular values below it to zero. Default ``1e-10``: the
+            projector ``Q`` carries round-off that grows with depth (about
+            ``eps / sigma_min`` per level), and a level whose space is used up
+            must see rank 0, not the rank of that round-off;
+            ``max(m, n) * eps`` is too tight for that on 6-level stacks.
         damping: ``mu`` of the damped least squares.
         reg_threshold: singular value of ``W`` below which ``"svd"`` damps.
         reg_max: the bell's peak (``lambda_max``, added to ``sigma^2``).
