@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..level import Level
-from ..linalg import _check_reg, icat_spectral_map
+from ..linalg import DAMPED_ZERO_THRESHOLD, _check_reg, icat_spectral_map
 from ..solution import Solution
 from .registry import Backend, BackendSpec, register_backend
 
@@ -70,7 +70,20 @@ class ICAT(Backend):
         _check_reg(self.reg_threshold, self.reg_max, self.eta)
 
     def _map(self, s: np.ndarray, tol: float) -> np.ndarray:
-        return icat_spectral_map(s, self.form, self.reg_threshold, self.reg_max, tol)  # type: ignore[arg-type]
+        """:func:`~tpqp.linalg.icat_spectral_map` for ascending ``s`` (eigh's order).
+
+        Above the threshold both forms are ``1 / s``; the bell and the zero cut
+        only touch the first few eigenvalues, found by bisection, so a
+        well-conditioned level costs two numpy calls.
+        """
+        cut = DAMPED_ZERO_THRESHOLD if self.form == "damped" else tol
+        low = int(np.searchsorted(s, max(self.reg_threshold, cut), side="right"))
+        if low == 0:
+            return 1.0 / s
+        f = np.empty_like(s)
+        f[low:] = 1.0 / s[low:]
+        f[:low] = icat_spectral_map(s[:low], self.form, self.reg_threshold, self.reg_max, tol)  # type: ignore[arg-type]
+        return f
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
         rho = np.zeros(n)
