@@ -1,0 +1,263 @@
+"""Arm tasks: joint limits, manipulability, preferred shape, arm fixed."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .exceptions import TaskError
+from .task import Category, EqualityTask, InequalityTask, VelocityTask, _vector
+
+__all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
+
+_UNLIMITED = 1e10  # |limit| above this is "no limit" (Pinocchio stores +-DBL_MAX)
+
+
+def _joint_indices(task: Any, robot: Any, joints: Sequence[str] | None) -> NDArray[np.intp]:
+    if joints is None:
+        return np.arange(robot.n_arm)
+    names = list(robot.joint_names)
+    indices = []
+    for joint in joints:
+        if joint not in names:
+            raise TaskError(
+                f"{task._label()}: robot {robot.name!r} has no arm joint {joint!r}; "
+                f"its joints are {names}"
+            )
+        indices.append(names.index(joint))
+    if len(set(indices)) != len(indices):
+        raise TaskError(f"{task._label()}: joints {list(joints)} has duplicates")
+    if not indices:
+        raise TaskError(f"{task._label()}: joints is empty")
+    return np.array(indices, dtype=np.intp)
+
+
+def _selection(indices: NDArray[np.intp], n: int) -> NDArray[np.float64]:
+    J = np.zeros((indices.size, n))
+    J[np.arange(indices.size), indices] = 1.0
+    J.flags.writeable = False
+    return J
+
+
+class JointLimitsTask(InequalityTask):
+    """Joint limits: ``q_min <= q_i <= q_max`` for every limited joint [I, safety].
+
+    One row per joint with both thresholds (the activation is the bell of
+    the nearer limit), ``J = [e_i^T, 0]``. The limits are the robot's URDF
+    limits shrunk by ``margin``; joints without limits get no row.
+
+    Args:
+        band: activation band [rad] (scalar or per joint).
+        margin: distance [rad] kept from the URDF limits, >= 0.
+        joints: names of the joints to limit (default: every limited joint).
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: ``band <= 0``, ``margin < 0``, an unknown joint, or a
+            joint range narrower than ``2 (band + margin)``.
+    """
+
+    default_category = Category.SAFETY
+    default_name = "joint limits"
+
+    def __init__(
+        self,
+        band: ArrayLike = 0.1,
+        *,
+        margin: float = 0.0,
+        joints: Sequence[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(minimum=None, maximum=None, band=band, **kwargs)
+        margin = float(margin)
+        if not (np.isfinite(margin) and margin >= 0.0):
+            raise TaskError(f"{self._label()}: margin must be finite and >= 0, got {margin!r}")
+        self.margin = margin
+        self.joints = None if joints is None else list(joints)
+        self._joint_band = np.asarray(band, dtype=float)
+
+    def _bind(self, robot: Any) -> None:
+        indices = _joint_indices(self, robot, self.joints)
+        lower = np.asarray(robot.joint_lower)[indices]
+        upper = np.asarray(robot.joint_upper)[indices]
+        limited = (np.abs(lower) < _UNLIMITED) | (np.abs(upper) < _UNLIMITED)
+        if self.joints is not None and not limited.all():
+            name = self.joints[int(np.flatnonzero(~limited)[0])]
+            raise TaskError(f"{self._label()}: joint {name!r} has no limits")
+        self._indices = indices[limited]
+        self._minimum_spec = np.where(np.abs(lower) < _UNLIMITED, lower + self.margin, -np.inf)[
+            limited
+        ]
+        self._maximum_spec = np.where(np.abs(upper) < _UNLIMITED, upper - self.margin, np.inf)[
+            limited
+        ]
+        band = self._joint_band
+        if band.ndim == 1:
+            if band.shape[0] != indices.size:
+                raise TaskError(
+                    f"{self._label()}: band has {band.shape[0]} entries for {indices.size} joints"
+                )
+            band = band[limited]
+        self._band_spec = band
+        self._m = None
+        self._set_thresholds(self._indices.size)
+        self._J = _selection(self._indices, robot.n)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.q[self._indices], self._J
+
+
+class ManipulabilityTask(InequalityTask):
+    """Arm manipulability ``mu(q) >= minimum`` [I, prerequisite].
+
+    ``mu = sqrt(det(J J^T))`` of the arm's tool Jacobian ``J`` (the arm
+    columns of the frame Jacobian, rows as chosen), i.e. the product of its
+    singular values; when ``J`` has more rows than joints (e.g. 6 rows and a
+    4-joint arm) this is ``sqrt(det(J^T J))``. ``mu`` depends on ``q`` only
+    (the vehicle pose rotates ``J``, which leaves ``mu`` unchanged), so the
+    vehicle columns of its Jacobian are zero.
+
+    The gradient is analytic: with ``J = U S V^T`` and
+    ``G = U diag(prod_{i != k} s_i) V^T``,
+    ``dmu/dq_j = <G, dJ/dq_j>``, where ``dJ/dq_j`` is the kinematic Hessian
+    of a chain of 1-DoF joints (columns ``[J_v; J_w]`` at the tool point):
+    ``d col_i / dq_j = [w_j x v_i; w_j x w_i]`` for ``j <= i`` and
+    ``[w_i x v_j; 0]`` for ``j > i``. At a singularity (``mu = 0``) ``mu`` is
+    not differentiable; the formula then gives a one-sided value.
+
+    Args:
+        minimum: threshold ``mu_min`` (units of ``mu``: m^r for ``r`` linear rows).
+        band: activation band, same units.
+        rows: ``"all"`` (6 rows), ``"linear"`` or ``"angular"`` (3 rows).
+        frame: frame of the Jacobian (default: the robot's tool frame).
+        **kwargs: ``gain``, ``max_rate``, ``category``, ``name``.
+
+    Raises:
+        TaskError: ``band <= 0``, ``minimum < 0`` or unknown ``rows``.
+    """
+
+    default_category = Category.PREREQUISITE
+    default_name = "manipulability"
+    _ROWS = {"all": slice(0, 6), "linear": slice(0, 3), "angular": slice(3, 6)}
+
+    def __init__(
+        self,
+        minimum: float = 0.02,
+        band: float = 0.02,
+        *,
+        rows: str = "all",
+        frame: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(minimum=minimum, band=band, **kwargs)
+        if not float(minimum) >= 0.0:
+            raise TaskError(f"{self._label()}: minimum must be >= 0, got {minimum!r}")
+        if rows not in self._ROWS:
+            raise TaskError(
+                f"{self._label()}: rows must be one of {list(self._ROWS)}, got {rows!r}"
+            )
+        self.rows = rows
+        self.frame = frame
+
+    def _bind(self, robot: Any) -> None:
+        self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
+        self._arm = robot.arm_columns
+        l = robot.n_arm  # noqa: E741
+        self._lower = np.tri(l, dtype=bool).T  # [j, i]: j <= i
+        self._check_rows(1)
+
+    def manipulability(self, robot: Any) -> float:
+        """``mu`` at the robot's state."""
+        return float(self.value(robot)[0])
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        J6 = robot.frame_jacobian(self._fid)[:, self._arm]
+        rows = self._ROWS[self.rows]
+        Jr = J6[rows]
+        U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
+        mu = float(np.prod(s))
+        # coefficient of each singular value in d(prod s): prod of the others
+        k = s.size
+        others = np.array([np.prod(np.delete(s, i)) for i in range(k)])
+        G = (U * others) @ Vt  # (r, l)
+
+        Jv, Jw = J6[:3].T, J6[3:].T  # (l, 3) columns as rows
+        # [j, i, :] arrays
+        w_j_x_v_i = np.cross(Jw[:, None, :], Jv[None, :, :])
+        w_j_x_w_i = np.cross(Jw[:, None, :], Jw[None, :, :])
+        w_i_x_v_j = np.cross(Jw[None, :, :], Jv[:, None, :])
+        lower = self._lower[:, :, None]
+        dJv = np.where(lower, w_j_x_v_i, w_i_x_v_j)
+        dJw = np.where(lower, w_j_x_w_i, 0.0)
+        dJ = np.concatenate((dJv, dJw), axis=2)[:, :, rows]  # [j, i, r]
+        gradient = np.einsum("jir,ri->j", dJ, G)
+
+        J = np.zeros((1, robot.n))
+        J[0, self._arm] = gradient
+        return np.array([mu]), J
+
+
+class ArmShapeTask(EqualityTask):
+    """Arm preferred shape: ``q_sel = q_preferred`` [E, optional].
+
+    Args:
+        preferred: preferred positions [rad], shape (len(joints),) (default
+            joints: all).
+        joints: names of the joints concerned (default: every arm joint).
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: ``preferred`` not finite or not the size of ``joints``.
+    """
+
+    default_category = Category.OPTIONAL
+    default_name = "arm shape"
+
+    def __init__(
+        self, preferred: ArrayLike, *, joints: Sequence[str] | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.joints = None if joints is None else list(joints)
+        self.set_goal(preferred)
+
+    def set_goal(self, preferred: ArrayLike) -> None:
+        """Set the preferred joint positions [rad]."""
+        size = None if self.joints is None else len(self.joints)
+        self.target = _vector(preferred, "preferred", self._label(), size)
+        self._bound_model = None
+
+    def _bind(self, robot: Any) -> None:
+        self._indices = _joint_indices(self, robot, self.joints)
+        if self.target.shape[0] != self._indices.size:
+            raise TaskError(
+                f"{self._label()}: preferred has {self.target.shape[0]} entries, robot "
+                f"{robot.name!r} has {self._indices.size} arm joints"
+            )
+        self._J = _selection(self._indices, robot.n)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.q[self._indices], self._J
+
+
+class ArmFixedTask(VelocityTask):
+    """Arm fixed: ``qdot = rate`` (default 0) [E, constraint].
+
+    ``J = [I_l, 0]``. The notes also allow [E, optimization]; pass
+    ``category="optional"``.
+
+    Args:
+        rate: desired joint velocities [rad/s], scalar or shape (l,).
+        **kwargs: ``max_rate``, ``category``, ``name``.
+    """
+
+    default_category = Category.CONSTRAINT
+    default_name = "arm fixed"
+
+    def _bind(self, robot: Any) -> None:
+        self._J = _selection(np.arange(robot.n_arm), robot.n)
+
+    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+        return self._J

@@ -1,0 +1,132 @@
+"""Rotation vectors and angles between unit vectors, with their derivatives.
+
+Pure NumPy (no Pinocchio), used by the tasks. Notation as in MATH.md 2: a
+rotation vector is ``rho = n theta``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["skew", "log3", "rotation_vector_rate_matrix", "angle_between"]
+
+_NEAR_PI = 3.0  # [rad] above this, log3 reads the axis from the symmetric part
+
+
+def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[v x]``, the matrix with ``[v x] u = v x u``; shape (3, 3)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def log3(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vector ``rho = n theta`` of a rotation matrix, ``theta`` in [0, pi].
+
+    ``R = exp([rho x])``. Accurate near ``theta = 0`` and near ``pi`` (where
+    the axis is read from the symmetric part of ``R``; at exactly ``pi`` the
+    sign of ``n`` is arbitrary and ``rho`` is discontinuous there).
+
+    Args:
+        R: rotation matrix, shape (3, 3).
+
+    Returns:
+        Rotation vector [rad], shape (3,).
+    """
+    cos_theta = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # n sin
+    sin_theta = math.sqrt(w @ w)
+    theta = math.atan2(sin_theta, cos_theta)
+    if theta < _NEAR_PI:
+        return w / np.sinc(theta / math.pi)  # w theta / sin(theta), exact at 0
+    B = 0.5 * (R + R.T) - cos_theta * np.eye(3)  # (1 - cos) n n^T
+    i = int(np.argmax(np.diag(B)))
+    n = B[:, i] / math.sqrt(B[i, i] * (1.0 - cos_theta))
+    if n @ w < 0.0:
+        n = -n
+    return n * theta
+
+
+def rotation_vector_rate_matrix(rho: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The matrix ``L`` with ``D rho = L w`` (notes, "Derivative of rotation vector").
+
+    For ``rho = log(R)`` with ``Rdot = [w x] R`` (``w`` the angular velocity
+    of the moving frame with respect to the fixed one, world axes):
+
+    .. math::
+
+        L = n n^T + N(\\theta), \\quad
+        N(\\theta) = \\frac{\\theta}{2}
+        \\left[\\cot\\frac{\\theta}{2} I - [n \\times]\\right] (I - n n^T)
+
+    which equals ``I - [rho x]/2 + beta [rho x]^2`` with
+    ``beta = (1 - (theta/2) cot(theta/2)) / theta^2`` (the inverse of the
+    left Jacobian of SO(3)). ``n n^T`` changes ``|rho|``, ``N`` rotates it.
+
+    Args:
+        rho: rotation vector [rad], shape (3,), ``|rho| < 2 pi``.
+
+    Returns:
+        Shape (3, 3).
+    """
+    theta2 = float(rho @ rho)
+    theta = math.sqrt(theta2)
+    if theta < 1e-2:
+        beta = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
+    else:
+        half = 0.5 * theta
+        beta = (1.0 - half / math.tan(half)) / theta2
+    K = skew(rho)
+    return np.eye(3) - 0.5 * K + beta * (K @ K)
+
+
+def angle_between(
+    u: NDArray[np.float64],
+    U: NDArray[np.float64],
+    e: NDArray[np.float64],
+    E: NDArray[np.float64] | None = None,
+) -> tuple[float, NDArray[np.float64]]:
+    """Angle between two unit vectors and its Jacobian.
+
+    ``theta = |rho(u, e)|`` with ``u x e = n sin(theta)``, ``u . e =
+    cos(theta)`` (MATH.md 2). With ``udot = U ydot`` and ``edot = E ydot``:
+
+    .. math::
+
+        \\dot\\theta = -\\frac{\\dot u \\cdot e + u \\cdot \\dot e}{\\sin\\theta}
+                     = -(t_u^T U + t_e^T E)\\, \\dot y
+
+    with ``t_u = (e - cos(theta) u) / sin(theta)`` (unit, orthogonal to ``u``
+    towards ``e``) and ``t_e`` symmetric. ``theta`` is not differentiable at 0
+    (it is a norm) nor at ``pi``: at ``theta < 1e-9`` the Jacobian returned is
+    zero (the minimum), at ``pi - theta < 1e-9`` it is the derivative along an
+    arbitrary direction orthogonal to ``u``.
+
+    Args:
+        u: unit vector, shape (3,).
+        U: its rate Jacobian, shape (3, n).
+        e: unit vector, shape (3,).
+        E: its rate Jacobian, shape (3, n), or None if ``e`` is constant.
+
+    Returns:
+        ``(theta, J)``: angle [rad] in [0, pi] and Jacobian, shape (1, n).
+    """
+    cross = np.cross(u, e)
+    sin_theta = math.sqrt(cross @ cross)
+    cos_theta = float(u @ e)
+    theta = math.atan2(sin_theta, cos_theta)
+    if theta < 1e-9:
+        return theta, np.zeros((1, U.shape[1]))
+    if math.pi - theta < 1e-9:
+        helper = np.eye(3)[int(np.argmin(np.abs(u)))]
+        t_u = np.cross(np.cross(u, helper), u)
+        t_u /= np.linalg.norm(t_u)
+        t_e = t_u
+    else:
+        t_u = (e - cos_theta * u) / sin_theta
+        t_e = (u - cos_theta * e) / sin_theta
+    J = -(t_u @ U)
+    if E is not None:
+        J = J - t_e @ E
+    return theta, J.reshape(1, -1)

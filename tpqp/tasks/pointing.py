@@ -1,0 +1,188 @@
+"""Pointing tasks: camera centering and vehicle alignment towards a target.
+
+Both keep the angle ``x = ||rho(u, e)||`` between an axis ``u`` of a frame and
+the direction ``e`` from the frame origin to a fixed target below a
+threshold (MATH.md 2). With ``udot = omega x u`` and
+``edot = -(I - e e^T) v / r`` (``r`` the distance to the target), the
+Jacobian follows from :func:`tpqp.tasks.geometry.angle_between`. With
+``horizontal=True`` both vectors are first projected on the world's
+horizontal plane (a heading-like angle, for a vehicle that keeps its
+attitude horizontal).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .exceptions import TaskError
+from .geometry import angle_between, skew
+from .task import Category, InequalityTask, _vector
+from .vehicle import _check_norm_threshold
+
+__all__ = ["PointingTask", "CameraCenteringTask", "VehicleAlignmentTask"]
+
+_HORIZONTAL = np.diag([1.0, 1.0, 0.0])
+
+
+class PointingTask(InequalityTask):
+    """Angle between a frame axis and the direction to a target, ``<= maximum``.
+
+    Args:
+        target: target point, world [m], shape (3,).
+        frame: the pointing frame.
+        axis: pointing axis in the frame's coordinates, shape (3,) (normalized).
+        maximum: threshold [rad].
+        band: activation band [rad], ``0 < band <= maximum``.
+        horizontal: project axis and direction on the horizontal plane.
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: bad target or axis, ``band <= 0``, ``band > maximum``; at
+            evaluation, a target at the frame origin (or, horizontally, right
+            above or below it, or a vertical axis).
+    """
+
+    default_category = Category.PREREQUISITE
+    default_name = "pointing"
+
+    def __init__(
+        self,
+        target: ArrayLike,
+        *,
+        frame: str | None,
+        axis: ArrayLike,
+        maximum: float = 0.1,
+        band: float = 0.05,
+        horizontal: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(maximum=maximum, band=band, **kwargs)
+        _check_norm_threshold(self, maximum, band)
+        axis_arr = _vector(axis, "axis", self._label(), 3)
+        norm = float(np.linalg.norm(axis_arr))
+        if norm < 1e-12:
+            raise TaskError(f"{self._label()}: axis must be non-zero")
+        self.axis = axis_arr / norm
+        self.frame = frame
+        self.horizontal = bool(horizontal)
+        self.set_target(target)
+
+    def set_target(self, target: ArrayLike) -> None:
+        """Set the target point, world [m], shape (3,)."""
+        self.target = _vector(target, "target", self._label(), 3)
+
+    def _frame_name(self, robot: Any) -> str:
+        if self.frame is None:
+            raise TaskError(f"{self._label()}: no frame given")
+        return self.frame
+
+    def _bind(self, robot: Any) -> None:
+        self._fid = robot.frame_id(self._frame_name(robot))
+        self._check_rows(1)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        R, p = robot.frame_pose(self._fid)
+        J6 = robot.frame_jacobian(self._fid)
+        a = R @ self.axis
+        A = -skew(a) @ J6[3:]  # adot = omega x a
+        r = self.target - p
+        V = -J6[:3]  # rdot = -v
+        if self.horizontal:
+            a, A, r, V = _HORIZONTAL @ a, _HORIZONTAL @ A, _HORIZONTAL @ r, _HORIZONTAL @ V
+        a_norm = float(np.linalg.norm(a))
+        r_norm = float(np.linalg.norm(r))
+        if a_norm < 1e-9:
+            raise TaskError(f"{self._label()}: the pointing axis is vertical, no heading")
+        if r_norm < 1e-9:
+            where = "above or below" if self.horizontal else "at"
+            raise TaskError(f"{self._label()}: the target is {where} the frame origin")
+        u, e = a / a_norm, r / r_norm
+        U = (A - np.outer(u, u @ A)) / a_norm
+        E = (V - np.outer(e, e @ V)) / r_norm
+        theta, J = angle_between(u, U, e, E)
+        return np.array([theta]), J
+
+
+class CameraCenteringTask(PointingTask):
+    """Camera centering: the target near the optical axis, ``angle <= maximum`` [I, prerequisite].
+
+    Args:
+        target: target point, world [m], shape (3,).
+        maximum: threshold [rad].
+        band: activation band [rad].
+        frame: camera frame (default: the robot's camera frame).
+        axis: optical axis in the camera frame (default z, ROS optical frames).
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+    """
+
+    default_category = Category.PREREQUISITE
+    default_name = "camera centering"
+
+    def __init__(
+        self,
+        target: ArrayLike,
+        maximum: float = 0.1,
+        band: float = 0.05,
+        *,
+        frame: str | None = None,
+        axis: ArrayLike = (0.0, 0.0, 1.0),
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            target, frame=frame, axis=axis, maximum=maximum, band=band, horizontal=False, **kwargs
+        )
+
+    def _frame_name(self, robot: Any) -> str:
+        if self.frame is not None:
+            return self.frame
+        camera = getattr(robot, "camera_frame", None)
+        if camera is None:
+            raise TaskError(f"{self._label()}: robot {robot.name!r} has no camera frame")
+        return camera
+
+
+class VehicleAlignmentTask(PointingTask):
+    """Vehicle alignment: the vehicle x axis towards the target, ``angle <= maximum``
+    [I, optional].
+
+    Horizontal by default: the angle between the horizontal projections of
+    the vehicle's x axis and of the direction to the target.
+
+    Args:
+        target: target point, world [m], shape (3,).
+        maximum: threshold [rad].
+        band: activation band [rad].
+        axis: vehicle axis to align (default x, forward).
+        horizontal: project on the horizontal plane (default True).
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+    """
+
+    default_category = Category.OPTIONAL
+    default_name = "vehicle alignment"
+
+    def __init__(
+        self,
+        target: ArrayLike,
+        maximum: float = 0.1,
+        band: float = 0.05,
+        *,
+        axis: ArrayLike = (1.0, 0.0, 0.0),
+        horizontal: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            target,
+            frame=None,
+            axis=axis,
+            maximum=maximum,
+            band=band,
+            horizontal=horizontal,
+            **kwargs,
+        )
+
+    def _frame_name(self, robot: Any) -> str:
+        self._require_vehicle(robot)
+        return robot.vehicle_frame

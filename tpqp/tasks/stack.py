@@ -1,0 +1,197 @@
+"""Priority stack: ordered groups of tasks -> list of :class:`tpqp.Level`.
+
+Building and solving stay separate (pink's ``build_ik`` / ``solve_ik``):
+:meth:`PriorityStack.build` returns a :class:`StackProblem` holding the
+levels, each task's rows and the build time; pass ``problem.levels`` to any
+backend (``tpqp.solve(problem.levels, "icat")``). The tasks of one group are
+stacked into one level, never mixed across levels (MATH.md 4).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..level import Level
+from .actions import ActionManager
+from .exceptions import TaskError
+from .task import Task, TaskRows
+
+__all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
+
+
+class PriorityGroup:
+    """Tasks of one priority level.
+
+    Args:
+        tasks: the tasks, stacked in this order.
+        name: the level's name (default: the task names joined by " + ").
+        hard: the level's rows are hard constraints for the QP backends.
+
+    Raises:
+        TaskError: empty group or an item that is not a Task.
+    """
+
+    def __init__(self, tasks: Iterable[Task], name: str | None = None, hard: bool = False):
+        self.tasks = tuple(tasks)
+        if not self.tasks:
+            raise TaskError(f"priority group {name!r} is empty")
+        for task in self.tasks:
+            if not isinstance(task, Task):
+                raise TaskError(
+                    f"priority group {name!r}: {task!r} is a {type(task).__name__}, "
+                    "expected a tpqp.tasks.Task"
+                )
+        self.name = name if name is not None else " + ".join(task.name for task in self.tasks)
+        self.hard = bool(hard)
+
+    def __iter__(self) -> Iterator[Task]:
+        return iter(self.tasks)
+
+    def __repr__(self) -> str:
+        tags = ", ".join(f"{task.name} {task.tag}" for task in self.tasks)
+        return f"PriorityGroup({self.name!r}: {tags}{', hard' if self.hard else ''})"
+
+
+@dataclass(frozen=True)
+class StackProblem:
+    """The levels one state produced (the output of :meth:`PriorityStack.build`).
+
+    Attributes:
+        levels: one :class:`tpqp.Level` per group, highest priority first.
+        rows: per level, the :class:`tpqp.tasks.TaskRows` of its tasks.
+        build_time: wall time of the build [s] (tasks and levels; the
+            kinematics were computed when the state was set).
+        t: the time the transition activations were read at, or None.
+    """
+
+    levels: list[Level]
+    rows: list[list[TaskRows]] = field(repr=False)
+    build_time: float
+    t: float | None = None
+
+    def describe(self) -> str:
+        """A table of levels and tasks: rows, activation range, kind and category."""
+        lines = []
+        for k, (level, rows) in enumerate(zip(self.levels, self.rows, strict=True)):
+            hard = ", hard" if level.hard else ""
+            lines.append(f"level {k}: {level.name} ({level.m} rows{hard})")
+            for r in rows:
+                a = r.activation
+                lines.append(
+                    f"    {r.task:<24} [{r.kind.value}, {r.category.value}] m={r.m} "
+                    f"activation {a.min():.3g}..{a.max():.3g}"
+                )
+        return "\n".join(lines)
+
+
+class PriorityStack:
+    """Ordered groups of tasks, highest priority first.
+
+    Args:
+        groups: each item a :class:`PriorityGroup`, a sequence of tasks (one
+            group) or a single task (a group of one).
+        actions: an :class:`ActionManager` whose transition activations
+            multiply the tasks' activations (tasks in no action: 1).
+        robot: if given, every task is bound to it now, so that a bad frame
+            name or size fails here rather than at the first build.
+
+    Raises:
+        TaskError: no group, a task in two groups, an action task missing
+            from the stack, or (with ``robot``) a task that does not fit it.
+        tpqp.robots.ModelError: (with ``robot``) an unknown frame name.
+    """
+
+    def __init__(
+        self,
+        groups: Sequence[PriorityGroup | Sequence[Task] | Task],
+        *,
+        actions: ActionManager | None = None,
+        robot: Any = None,
+    ) -> None:
+        if isinstance(groups, (Task, PriorityGroup)) or len(groups) == 0:
+            raise TaskError("PriorityStack needs a sequence of groups (at least one)")
+        self.groups: list[PriorityGroup] = []
+        for item in groups:
+            if isinstance(item, PriorityGroup):
+                self.groups.append(item)
+            elif isinstance(item, Task):
+                self.groups.append(PriorityGroup([item]))
+            else:
+                self.groups.append(PriorityGroup(item))
+        seen: set[int] = set()
+        for group in self.groups:
+            for task in group.tasks:
+                if id(task) in seen:
+                    raise TaskError(f"task {task.name!r} appears in two priority groups")
+                seen.add(id(task))
+        if actions is not None:
+            if not isinstance(actions, ActionManager):
+                raise TaskError(f"actions must be an ActionManager, got {type(actions).__name__}")
+            for task in actions.tasks:
+                if id(task) not in seen:
+                    raise TaskError(
+                        f"task {task.name!r} of the actions is not in the priority stack"
+                    )
+        self.actions = actions
+        if robot is not None:
+            self.bind(robot)
+
+    @property
+    def tasks(self) -> list[Task]:
+        """Every task, in priority order."""
+        return [task for group in self.groups for task in group.tasks]
+
+    def bind(self, robot: Any) -> None:
+        """Bind every task to ``robot`` (resolve frames, check sizes)."""
+        for task in self.tasks:
+            task.bind(robot)
+
+    def build(self, robot: Any, t: float | None = None) -> StackProblem:
+        """Levels for the robot's current state.
+
+        Args:
+            robot: a :class:`tpqp.robots.RobotModel` with its state set.
+            t: time [s] for the action transitions (required with actions).
+
+        Returns:
+            The levels, the rows of every task and the build time.
+
+        Raises:
+            TaskError: actions without ``t``, or a task undefined at this state.
+        """
+        start = time.perf_counter()
+        if self.actions is not None:
+            if t is None:
+                raise TaskError("this stack has actions: give the time t to build(robot, t)")
+            transitions = self.actions.transition_activations(t)
+        else:
+            transitions = {}
+        levels: list[Level] = []
+        all_rows: list[list[TaskRows]] = []
+        for group in self.groups:
+            rows = [task.compute(robot, transitions.get(id(task), 1.0)) for task in group.tasks]
+            if len(rows) == 1:
+                r = rows[0]
+                level = Level(r.J, r.xdot, r.activation, r.lower, r.upper, group.hard, group.name)
+            else:
+                level = Level(
+                    np.concatenate([r.J for r in rows], axis=0),
+                    np.concatenate([r.xdot for r in rows]),
+                    np.concatenate([r.activation for r in rows]),
+                    np.concatenate([r.lower for r in rows]),
+                    np.concatenate([r.upper for r in rows]),
+                    group.hard,
+                    group.name,
+                )
+            levels.append(level)
+            all_rows.append(rows)
+        return StackProblem(levels, all_rows, time.perf_counter() - start, t)
+
+    def __repr__(self) -> str:
+        inner = "\n    ".join(repr(group) for group in self.groups)
+        return f"PriorityStack(\n    {inner}\n)"

@@ -1,0 +1,303 @@
+"""Vehicle tasks: position, orientation, heading, horizontal attitude, altitude, motion.
+
+Vehicle Jacobians follow MATH.md 1: ``v_b, w_b`` are projected on the
+vehicle frame, so a world-axes task reads them through ``wRb``
+(``wJ = blockdiag(wRb) bJ``); e.g. the vehicle position has
+``J = [0, wRb, 0]`` (notes, exercise one, with the opposite sign since here
+``x`` is the vehicle position, not the goal-to-vehicle distance).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .exceptions import TaskError
+from .geometry import angle_between, log3, rotation_vector_rate_matrix, skew
+from .task import (
+    Category,
+    EqualityTask,
+    InequalityTask,
+    VelocityTask,
+    _rotation,
+    _vector,
+)
+
+__all__ = [
+    "VehiclePositionTask",
+    "VehicleOrientationTask",
+    "VehicleHeadingTask",
+    "HorizontalAttitudeTask",
+    "AltitudeTask",
+    "VehicleMotionTask",
+]
+
+_WORLD_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _rpy_matrix(phi: float, theta: float, psi: float) -> NDArray[np.float64]:
+    """``Rz(psi) Ry(theta) Rx(phi)``."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+class _VehicleTask:
+    """Mixin: resolve the vehicle frame and read its angular Jacobian."""
+
+    def _bind_vehicle(self, robot: Any) -> None:
+        self._require_vehicle(robot)  # type: ignore[attr-defined]
+        self._vehicle = robot.frame_id(robot.vehicle_frame)
+
+
+class VehiclePositionTask(_VehicleTask, EqualityTask):
+    """Vehicle position ``x = eta1`` [m] (world), ``x0 = goal`` [E, action-defining].
+
+    ``J = [0, wRb, 0]``: only ``v_b`` moves the vehicle origin.
+
+    Args:
+        goal: goal position [m], shape (3,).
+        **kwargs: ``gain``, ``max_rate`` [m/s], ``category``, ``name``.
+    """
+
+    default_category = Category.ACTION_DEFINING
+    default_name = "vehicle position"
+
+    def __init__(self, goal: ArrayLike, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.set_goal(goal)
+
+    def set_goal(self, goal: ArrayLike) -> None:
+        """Set the goal position [m], shape (3,)."""
+        self.target = _vector(goal, "goal", self._label(), 3)
+
+    def _bind(self, robot: Any) -> None:
+        self._bind_vehicle(robot)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.vehicle_position.copy(), robot.frame_jacobian(self._vehicle)[:3]
+
+
+class VehicleOrientationTask(_VehicleTask, EqualityTask):
+    """Vehicle attitude: rotation-vector error ``rho = log(wRb wRg^T)`` -> 0 [E, action-defining].
+
+    ``J = L(rho) [0, 0, wRb]`` (see :class:`tpqp.tasks.ToolOrientationTask`
+    for ``L`` and ``exact_jacobian``).
+
+    Args:
+        goal: goal attitude, a rotation matrix (3, 3) or roll-pitch-yaw
+            ``[phi, theta, psi]`` [rad] (``wRg = Rz(psi) Ry(theta) Rx(phi)``).
+        exact_jacobian: ``L(rho) J_omega`` (default) or ``J_omega``.
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+    """
+
+    default_category = Category.ACTION_DEFINING
+    default_name = "vehicle orientation"
+
+    def __init__(self, goal: Any, *, exact_jacobian: bool = True, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.exact_jacobian = bool(exact_jacobian)
+        self.target = np.zeros(3)
+        self.set_goal(goal)
+
+    def set_goal(self, goal: Any) -> None:
+        """Set the goal attitude: rotation matrix (3, 3) or ``[phi, theta, psi]`` [rad]."""
+        if np.ndim(getattr(goal, "rotation", goal)) == 1:
+            rpy = _vector(goal, "goal (roll, pitch, yaw)", self._label(), 3)
+            self.goal = _rpy_matrix(*rpy)
+        else:
+            self.goal = _rotation(goal, "goal", self._label())
+
+    def _bind(self, robot: Any) -> None:
+        self._bind_vehicle(robot)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        rho = log3(robot.vehicle_rotation @ self.goal.T)
+        J_w = robot.frame_jacobian(self._vehicle)[3:]
+        if self.exact_jacobian:
+            return rho, rotation_vector_rate_matrix(rho) @ J_w
+        return rho, J_w
+
+
+class VehicleHeadingTask(_VehicleTask, EqualityTask):
+    """Vehicle heading: ``x = psi - psi_goal`` wrapped to (-pi, pi] -> 0 [E, action-defining].
+
+    With ``w_b = [p, q, r]``, the yaw rate of ``wRb = Rz(psi) Ry(theta) Rx(phi)``
+    is ``psidot = (sin(phi) q + cos(phi) r) / cos(theta)``.
+
+    Args:
+        heading: goal yaw ``psi`` [rad].
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: non-finite heading; at evaluation, a pitch within 1e-6 of
+            +-pi/2 (yaw undefined).
+    """
+
+    default_category = Category.ACTION_DEFINING
+    default_name = "vehicle heading"
+
+    def __init__(self, heading: float, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.target = np.zeros(1)
+        self.set_goal(heading)
+
+    def set_goal(self, heading: float) -> None:
+        """Set the goal yaw [rad]."""
+        self.heading = float(_vector([heading], "heading", self._label(), 1)[0])
+
+    def _bind(self, robot: Any) -> None:
+        self._bind_vehicle(robot)
+        self._columns = robot.angular_columns
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        phi, theta, psi = robot.eta[3:]
+        cos_theta = math.cos(theta)
+        if abs(cos_theta) < 1e-6:
+            raise TaskError(f"{self._label()}: yaw is undefined at pitch {theta!r} (+-pi/2)")
+        error = math.remainder(psi - self.heading, 2.0 * math.pi)
+        J = np.zeros((1, robot.n))
+        start = self._columns.start
+        J[0, start + 1] = math.sin(phi) / cos_theta
+        J[0, start + 2] = math.cos(phi) / cos_theta
+        return np.array([error]), J
+
+
+class HorizontalAttitudeTask(_VehicleTask, InequalityTask):
+    """Horizontal attitude: ``x = ||rho(k_b, k_w)|| <= maximum`` [I, prerequisite].
+
+    ``x`` is the angle [rad] between the vehicle z axis ``k_b`` and the world
+    z axis ``k_w`` (a scalar: one row). With ``n = (k_w x k_b) / sin(x)``,
+    ``xdot = n . omega = n^T wRb w_b``; at ``x = 0`` the Jacobian is 0 (the
+    norm's minimum, deep in the satisfied region whenever
+    ``maximum - band > 0``).
+
+    Args:
+        maximum: threshold ``th`` [rad].
+        band: activation band [rad], ``0 < band <= maximum``.
+        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: ``band <= 0``, ``maximum <= 0`` or ``band > maximum``.
+    """
+
+    default_category = Category.PREREQUISITE
+    default_name = "horizontal attitude"
+
+    def __init__(self, maximum: float = 0.1, band: float = 0.05, **kwargs: Any) -> None:
+        super().__init__(maximum=maximum, band=band, **kwargs)
+        _check_norm_threshold(self, maximum, band)
+
+    def _bind(self, robot: Any) -> None:
+        self._bind_vehicle(robot)
+        self._check_rows(1)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        k_b = robot.vehicle_rotation[:, 2]
+        J_w = robot.frame_jacobian(self._vehicle)[3:]
+        theta, J = angle_between(k_b, -skew(k_b) @ J_w, _WORLD_UP)
+        return np.array([theta]), J
+
+
+class AltitudeTask(_VehicleTask, InequalityTask):
+    """Altitude above a seafloor plane: ``x = n . (p_f - p_0) >= minimum`` [I, safety].
+
+    ``p_f`` is the origin of ``frame`` (default the vehicle frame), ``p_0`` a
+    point of the seafloor and ``n`` its unit normal pointing into the water.
+    ``J = n^T J_v(frame)``.
+
+    Args:
+        seafloor_point: a point of the seafloor plane, world [m], shape (3,).
+        minimum: minimum altitude [m].
+        band: activation band [m].
+        seafloor_normal: normal of the plane towards the water (normalized
+            here), default world up ``[0, 0, 1]``.
+        frame: frame whose altitude is kept (default the vehicle frame).
+        **kwargs: ``gain``, ``max_rate`` [m/s], ``category``, ``name``.
+
+    Raises:
+        TaskError: bad point or normal (zero, non-finite), ``band <= 0``.
+    """
+
+    default_category = Category.SAFETY
+    default_name = "altitude"
+
+    def __init__(
+        self,
+        seafloor_point: ArrayLike,
+        minimum: float = 1.0,
+        band: float = 0.5,
+        *,
+        seafloor_normal: ArrayLike = (0.0, 0.0, 1.0),
+        frame: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(minimum=minimum, band=band, **kwargs)
+        self.seafloor_point = _vector(seafloor_point, "seafloor_point", self._label(), 3)
+        normal = _vector(seafloor_normal, "seafloor_normal", self._label(), 3)
+        norm = float(np.linalg.norm(normal))
+        if norm < 1e-12:
+            raise TaskError(f"{self._label()}: seafloor_normal must be non-zero")
+        self.seafloor_normal = normal / norm
+        self.frame = frame
+
+    def _bind(self, robot: Any) -> None:
+        if self.frame is None:
+            self._bind_vehicle(robot)
+            self._fid = self._vehicle
+        else:
+            self._fid = robot.frame_id(self.frame)
+        self._check_rows(1)
+
+    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        p = robot.frame_pose(self._fid)[1]
+        x = float(self.seafloor_normal @ (p - self.seafloor_point))
+        J = self.seafloor_normal @ robot.frame_jacobian(self._fid)[:3]
+        return np.array([x]), J.reshape(1, -1)
+
+
+class VehicleMotionTask(_VehicleTask, VelocityTask):
+    """Vehicle motion minimization: ``[v_b; w_b] = rate`` (default 0) [E, optional].
+
+    ``J = [0, I_6]``. The notes class it [E, constraint] when the vehicle
+    must not move (e.g. resting on the seabed) and [E, optimization]
+    otherwise: pass ``category="constraint"`` for the former.
+
+    Args:
+        rate: desired ``[v_b; w_b]`` [m/s, rad/s], scalar or shape (6,).
+        **kwargs: ``max_rate``, ``category``, ``name``.
+    """
+
+    default_category = Category.OPTIONAL
+    default_name = "vehicle motion"
+
+    def _bind(self, robot: Any) -> None:
+        self._bind_vehicle(robot)
+        J = np.zeros((6, robot.n))
+        J[:, robot.vehicle_columns] = np.eye(6)
+        J.flags.writeable = False
+        self._J = J
+
+    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+        return self._J
+
+
+def _check_norm_threshold(task: InequalityTask, maximum: float, band: float) -> None:
+    """For a norm-valued ``x <= maximum``: ``maximum > 0`` and ``band <= maximum``."""
+    if not float(maximum) > 0.0:
+        raise TaskError(f"{task._label()}: maximum must be > 0 for a norm, got {maximum!r}")
+    if float(band) > float(maximum):
+        raise TaskError(
+            f"{task._label()}: band {band!r} is wider than the threshold {maximum!r}: "
+            "x_star = maximum - band would be a negative norm"
+        )
