@@ -122,8 +122,8 @@ class RobotModel:
         self.frame_id(tool_frame)  # validates
 
         self._q = pin.neutral(model)
-        self._jacobians: dict[int, NDArray[np.float64]] = {}
-        self._poses: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._jacobians: dict[Frame, NDArray[np.float64]] = {}
+        self._poses: dict[Frame, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self._update_kinematics()
 
     # --- columns of ydot -----------------------------------------------------
@@ -169,15 +169,14 @@ class RobotModel:
             ``(wRf, p)``: rotation matrix shape (3, 3) and origin [m] shape
             (3,), both read-only.
         """
-        fid = self.frame_id(frame)
-        pose = self._poses.get(fid)
+        pose = self._poses.get(frame)  # cached under the name or index given
         if pose is None:
-            placement = self.data.oMf[fid]
+            placement = self.data.oMf[self.frame_id(frame)]
             pose = (
                 _readonly(np.array(placement.rotation)),
                 _readonly(np.array(placement.translation)),
             )
-            self._poses[fid] = pose
+            self._poses[frame] = pose
         return pose
 
     def frame_placement(self, frame: Frame) -> pin.SE3:
@@ -195,16 +194,16 @@ class RobotModel:
         Returns:
             Read-only array of shape (6, n), computed once per state.
         """
-        fid = self.frame_id(frame)
-        J = self._jacobians.get(fid)
+        J = self._jacobians.get(frame)  # cached under the name or index given
         if J is None:
+            fid = self.frame_id(frame)
             J_pin = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
             if self._floating:
                 J = np.concatenate((J_pin[:, 6:], J_pin[:, :6]), axis=1)
             else:
                 J = np.array(J_pin)
             J = _readonly(J)
-            self._jacobians[fid] = J
+            self._jacobians[frame] = J
         return J
 
     # --- state -----------------------------------------------------------------

@@ -141,7 +141,13 @@ class UVMS(RobotModel):
 
     @property
     def eta(self) -> NDArray[np.float64]:
-        """Vehicle pose ``[x y z phi theta psi]`` [m, rad], shape (6,) (a copy)."""
+        """Vehicle pose ``[x y z phi theta psi]`` [m, rad], shape (6,) (a copy).
+
+        Read back from the configuration (``theta`` in [-pi/2, pi/2], ``phi``
+        and ``psi`` in [-pi, pi]), once per state.
+        """
+        if self._eta is None:
+            self._eta = _readonly(self.from_configuration(self._q)[0])
         return self._eta.copy()
 
     @property
@@ -192,7 +198,7 @@ class UVMS(RobotModel):
         return np.concatenate((c[:3], rpy)), c[7:].copy()
 
     def _on_configuration(self) -> None:
-        self._eta = _readonly(self.from_configuration(self._q)[0])
+        self._eta: NDArray[np.float64] | None = None  # computed when asked for
 
 
 def load_uvms(variant: str = "uvms7") -> UVMS:

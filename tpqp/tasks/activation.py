@@ -38,8 +38,7 @@ __all__ = [
 
 def _raised_cosine(s: NDArray[np.float64]) -> NDArray[np.float64]:
     """1 at s <= 0, 0 at s >= 1, raised cosine between."""
-    s = np.clip(s, 0.0, 1.0)
-    return 0.5 * (1.0 + np.cos(np.pi * s))
+    return 0.5 + 0.5 * np.cos(np.pi * np.clip(s, 0.0, 1.0))
 
 
 def _check_band(band: ArrayLike) -> NDArray[np.float64]:

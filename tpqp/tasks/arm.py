@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import TaskError
+from .geometry import cross
 from .task import Category, EqualityTask, InequalityTask, VelocityTask, _vector
 
 __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
@@ -125,7 +126,9 @@ class ManipulabilityTask(InequalityTask):
     ``dmu/dq_j = <G, dJ/dq_j>``, where ``dJ/dq_j`` is the kinematic Hessian
     of a chain of 1-DoF joints (columns ``[J_v; J_w]`` at the tool point):
     ``d col_i / dq_j = [w_j x v_i; w_j x w_i]`` for ``j <= i`` and
-    ``[w_i x v_j; 0]`` for ``j > i``. At a singularity (``mu = 0``) ``mu`` is
+    ``[w_i x v_j; 0]`` for ``j > i``; regrouped with triple products, the
+    gradient costs O(l): ``dmu/dq_j = w_j . sum_{i >= j} (v_i x Gv_i + w_i x Gw_i)
+    + v_j . sum_{i < j} (Gv_i x w_i)``. At a singularity (``mu = 0``) ``mu`` is
     not differentiable; the formula then gives a one-sided value.
 
     Args:
@@ -165,8 +168,6 @@ class ManipulabilityTask(InequalityTask):
     def _bind(self, robot: Any) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
         self._arm = robot.arm_columns
-        l = robot.n_arm  # noqa: E741
-        self._lower = np.tri(l, dtype=bool).T  # [j, i]: j <= i
         self._check_rows(1)
 
     def manipulability(self, robot: Any) -> float:
@@ -179,21 +180,30 @@ class ManipulabilityTask(InequalityTask):
         Jr = J6[rows]
         U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
         mu = float(np.prod(s))
-        # coefficient of each singular value in d(prod s): prod of the others
-        k = s.size
-        others = np.array([np.prod(np.delete(s, i)) for i in range(k)])
+        # coefficient of each singular value in d(prod s): the product of the others
+        if s[-1] > 1e-9 * s[0]:
+            others = mu / s
+        else:  # (near-)singular: no division by a vanishing singular value
+            prefix = np.concatenate(([1.0], np.cumprod(s[:-1])))
+            others = prefix * np.concatenate((np.cumprod(s[::-1][:-1])[::-1], [1.0]))
         G = (U * others) @ Vt  # (r, l)
 
-        Jv, Jw = J6[:3].T, J6[3:].T  # (l, 3) columns as rows
-        # [j, i, :] arrays
-        w_j_x_v_i = np.cross(Jw[:, None, :], Jv[None, :, :])
-        w_j_x_w_i = np.cross(Jw[:, None, :], Jw[None, :, :])
-        w_i_x_v_j = np.cross(Jw[None, :, :], Jv[:, None, :])
-        lower = self._lower[:, :, None]
-        dJv = np.where(lower, w_j_x_v_i, w_i_x_v_j)
-        dJw = np.where(lower, w_j_x_w_i, 0.0)
-        dJ = np.concatenate((dJv, dJw), axis=2)[:, :, rows]  # [j, i, r]
-        gradient = np.einsum("jir,ri->j", dJ, G)
+        # dmu/dq_j = sum_{r,i} G[r, i] dJ[r, i]/dq_j with the chain Hessian; the triple
+        # products regroup it as w_j . sum_{i >= j} a_i + v_j . sum_{i < j} b_i, O(l):
+        Jv, Jw = J6[:3].T, J6[3:].T  # (l, 3): column i as row i
+        Gv = np.zeros_like(Jv)
+        Gw = np.zeros_like(Jw)
+        if rows.start == 0:
+            Gv = G[:3].T
+        if rows.stop == 6:
+            Gw = G[-3:].T
+        l = Jv.shape[0]  # noqa: E741
+        products = cross(np.concatenate((Jv, Jw, Gv)), np.concatenate((Gv, Gw, Jw)))
+        a = products[:l] + products[l : 2 * l]  # from [w_j x v_i; w_j x w_i], j <= i
+        b = products[2 * l :]  # from [w_i x v_j; 0], j > i
+        a_from_j = np.cumsum(a[::-1], axis=0)[::-1]  # sum over i >= j
+        b_before_j = np.cumsum(b, axis=0) - b  # sum over i < j
+        gradient = (Jw * a_from_j).sum(axis=1) + (Jv * b_before_j).sum(axis=1)
 
         J = np.zeros((1, robot.n))
         J[0, self._arm] = gradient

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["skew", "log3", "rotation_vector_rate_matrix", "angle_between"]
+__all__ = ["skew", "cross", "log3", "rotation_vector_rate_matrix", "angle_between"]
 
 _NEAR_PI = 3.0  # [rad] above this, log3 reads the axis from the symmetric part
 
@@ -19,6 +19,13 @@ _NEAR_PI = 3.0  # [rad] above this, log3 reads the axis from the symmetric part
 def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """``[v x]``, the matrix with ``[v x] u = v x u``; shape (3, 3)."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross product along the last axis, broadcasting (faster than ``np.cross``)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 def log3(R: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -112,15 +119,15 @@ def angle_between(
     Returns:
         ``(theta, J)``: angle [rad] in [0, pi] and Jacobian, shape (1, n).
     """
-    cross = np.cross(u, e)
-    sin_theta = math.sqrt(cross @ cross)
+    n_sin = cross(u, e)
+    sin_theta = math.sqrt(n_sin @ n_sin)
     cos_theta = float(u @ e)
     theta = math.atan2(sin_theta, cos_theta)
     if theta < 1e-9:
         return theta, np.zeros((1, U.shape[1]))
     if math.pi - theta < 1e-9:
         helper = np.eye(3)[int(np.argmin(np.abs(u)))]
-        t_u = np.cross(np.cross(u, helper), u)
+        t_u = cross(cross(u, helper), u)
         t_u /= np.linalg.norm(t_u)
         t_e = t_u
     else:

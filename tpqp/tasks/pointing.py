@@ -12,6 +12,7 @@ attitude horizontal).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -92,8 +93,8 @@ class PointingTask(InequalityTask):
         V = -J6[:3]  # rdot = -v
         if self.horizontal:
             a, A, r, V = _HORIZONTAL @ a, _HORIZONTAL @ A, _HORIZONTAL @ r, _HORIZONTAL @ V
-        a_norm = float(np.linalg.norm(a))
-        r_norm = float(np.linalg.norm(r))
+        a_norm = math.sqrt(float(a @ a))
+        r_norm = math.sqrt(float(r @ r))
         if a_norm < 1e-9:
             raise TaskError(f"{self._label()}: the pointing axis is vertical, no heading")
         if r_norm < 1e-9:

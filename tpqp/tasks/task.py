@@ -31,8 +31,7 @@ from __future__ import annotations
 import abc
 import enum
 import math
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -73,8 +72,7 @@ class Category(enum.Enum):
         return list(Category).index(self)
 
 
-@dataclass(frozen=True)
-class TaskRows:
+class TaskRows(NamedTuple):
     """The rows one task contributes to a level, at one state.
 
     Attributes:
@@ -87,6 +85,9 @@ class TaskRows:
         activation: row activations in [0, 1] (transition included), shape (m,).
         lower: lower bound on ``J ydot`` (QP backends), shape (m,).
         upper: upper bound on ``J ydot`` (QP backends), shape (m,).
+
+    Arrays may be shared with the robot's kinematics cache or the task:
+    treat them as read-only.
     """
 
     task: str
@@ -127,7 +128,8 @@ def _vector(value: Any, what: str, owner: str, size: int | None = None) -> NDArr
         raise TaskError(f"{owner}: {what} must have shape {want}, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         index = int(np.flatnonzero(~np.isfinite(arr))[0])
-        raise TaskError(f"{owner}: {what}[{index}] is {arr[index]!r}, expected a finite number")
+        value = float(arr[index])
+        raise TaskError(f"{owner}: {what}[{index}] is {value!r}, expected a finite number")
     return arr
 
 
@@ -410,6 +412,16 @@ class InequalityTask(Task):
         self._star_max = np.where(self._has_max, maximum - band, 0.0)
         self._minimum_finite = np.where(self._has_min, minimum, 0.0)
         self._maximum_finite = np.where(self._has_max, maximum, 0.0)
+        if (self._has_min & ~self._has_max).all():
+            self._mode = "min"
+        elif (self._has_max & ~self._has_min).all():
+            self._mode = "max"
+        else:
+            self._mode = "mixed"
+        self._no_lower = np.full(m, -np.inf)
+        self._no_upper = np.full(m, np.inf)
+        self._no_lower.flags.writeable = False
+        self._no_upper.flags.writeable = False
 
     def _check_thresholds(self, minimum, maximum, band) -> None:  # type: ignore[no-untyped-def]
         if (minimum == np.inf).any() or (maximum == -np.inf).any():
@@ -436,21 +448,57 @@ class InequalityTask(Task):
             self._check_rows(x.shape[0])
 
     def _objective(self, x):  # type: ignore[no-untyped-def]
-        has_min, has_max = self._has_min, self._has_max
-        below = np.where(self._both, x <= self._middle, has_min)  # rows ruled by the minimum
-        s_min = (x - self._minimum_finite) / self.band
-        s_max = (self._maximum_finite - x) / self.band
-        activation = np.where(below, _raised_cosine(s_min), _raised_cosine(s_max))
-        x_star = np.where(below, self._star_min, self._star_max)
-        xdot = np.where(activation > 0.0, self.gain * (x_star - x), 0.0)
-        xdot = self._saturate(xdot)
-        lower = np.where(
-            has_min, np.minimum(self.gain * (self._minimum_finite - x), self.max_rate), -np.inf
-        )
-        upper = np.where(
-            has_max, np.maximum(self.gain * (self._maximum_finite - x), -self.max_rate), np.inf
-        )
+        if self._m == 1:
+            return self._objective_scalar(float(x[0]))
+        gain = self.gain
+        if self._mode == "min":
+            below = True
+            activation = _raised_cosine((x - self._minimum_finite) / self.band)
+            x_star = self._star_min
+        elif self._mode == "max":
+            below = False
+            activation = _raised_cosine((self._maximum_finite - x) / self.band)
+            x_star = self._star_max
+        else:
+            below = np.where(self._both, x <= self._middle, self._has_min)  # ruled by the min
+            activation = np.where(
+                below,
+                _raised_cosine((x - self._minimum_finite) / self.band),
+                _raised_cosine((self._maximum_finite - x) / self.band),
+            )
+            x_star = np.where(below, self._star_min, self._star_max)
+        xdot = self._saturate(np.where(activation > 0.0, gain * (x_star - x), 0.0))
+        if self._mode == "max":
+            lower = self._no_lower
+        else:
+            lower = np.minimum(gain * (self._minimum_finite - x), self.max_rate)
+            if self._mode == "mixed":
+                lower = np.where(self._has_min, lower, -np.inf)
+        if self._mode == "min":
+            upper = self._no_upper
+        else:
+            upper = np.maximum(gain * (self._maximum_finite - x), -self.max_rate)
+            if self._mode == "mixed":
+                upper = np.where(self._has_max, upper, np.inf)
         return xdot, activation, lower, upper
+
+    def _objective_scalar(self, x: float):  # type: ignore[no-untyped-def]
+        """Same as the vector path for one row, in Python floats (faster)."""
+        gain, band = self.gain, float(self.band[0])
+        x_min, x_max = float(self.minimum[0]), float(self.maximum[0])
+        below = x <= 0.5 * (x_min + x_max) if self._mode == "mixed" else self._mode == "min"
+        if below:
+            s = min(max((x - x_min) / band, 0.0), 1.0)
+            x_star = x_min + band
+        else:
+            s = min(max((x_max - x) / band, 0.0), 1.0)
+            x_star = x_max - band
+        a = 0.5 + 0.5 * math.cos(math.pi * s)
+        xdot = gain * (x_star - x) if a > 0.0 else 0.0
+        xdot = max(-self.max_rate, min(self.max_rate, xdot))  # the norm of one row
+        lower = min(gain * (x_min - x), self.max_rate) if x_min > -math.inf else -math.inf
+        upper = max(gain * (x_max - x), -self.max_rate) if x_max < math.inf else math.inf
+        return np.array([xdot]), np.array([a]), np.array([lower]), np.array([upper])
 
 
 class VelocityTask(Task):

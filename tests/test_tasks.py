@@ -1,0 +1,387 @@
+"""Tasks: activations, reference rates, velocity-damper bounds, stacks, errors.
+
+Expected numbers come from closed forms written in the tests (the state is
+set so that the task value is known without the code under test).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+import tpqp  # noqa: E402
+from tpqp import tasks  # noqa: E402
+from tpqp.robots import FixedBaseArm, ModelError, load_uvms  # noqa: E402
+from tpqp.tasks import Category, Kind, TaskError  # noqa: E402
+
+FLOOR_Z = -40.0  # [m] flat seafloor
+
+
+@pytest.fixture(scope="module", params=["uvms7", "uvms4"])
+def robot(request):
+    return load_uvms(request.param)
+
+
+def mid_joints(robot):
+    return 0.5 * (robot.joint_lower + robot.joint_upper)
+
+
+def place(robot, z=-20.0, roll=0.0, pitch=0.0, yaw=0.0, q=None):
+    robot.set_state([1.0, -2.0, z, roll, pitch, yaw], mid_joints(robot) if q is None else q)
+
+
+# --- activation functions -------------------------------------------------------------
+
+
+def test_greater_than_activation_values_and_side():
+    x_min, band = 2.0, 0.5
+    a = tasks.greater_than_activation
+    assert a(1.0, x_min, band) == 1.0 and a(x_min, x_min, band) == 1.0  # violated: 1
+    assert a(x_min + band, x_min, band) == 0.0 and a(9.0, x_min, band) == 0.0  # past band
+    assert a(x_min + band / 2, x_min, band) == pytest.approx(0.5)
+    assert a(x_min + band / 3, x_min, band) == pytest.approx(0.75)  # (1 + cos(pi/3)) / 2
+    xs = np.linspace(x_min, x_min + band, 2001)
+    values = a(xs, x_min, band)
+    assert np.all(np.diff(values) < 0.0)  # strictly monotone inside the band
+    # C^1: flat at both ends of the band (one-sided slopes -> 0), max slope pi / (2 band)
+    h = 1e-6
+    assert abs(a(x_min + h, x_min, band) - 1.0) / h < 1e-4
+    assert abs(a(x_min + band - h, x_min, band)) / h < 1e-4
+    slopes = np.abs(np.diff(values) / np.diff(xs))
+    assert slopes.max() == pytest.approx(np.pi / (2 * band), rel=1e-5)
+
+
+def test_less_than_activation_is_the_mirror():
+    x_max, band = 0.1, 0.05
+    a = tasks.less_than_activation
+    assert a(0.2, x_max, band) == 1.0 and a(x_max, x_max, band) == 1.0
+    assert a(x_max - band, x_max, band) == 0.0 and a(-1.0, x_max, band) == 0.0
+    assert a(x_max - band / 3, x_max, band) == pytest.approx(0.75)
+    xs = np.linspace(x_max - band, x_max, 1001)
+    assert np.all(np.diff(a(xs, x_max, band)) > 0.0)
+
+
+@pytest.mark.parametrize("band", [0.0, -0.1, np.nan, np.inf])
+def test_activation_rejects_bad_band(band):
+    with pytest.raises(TaskError, match="band"):
+        tasks.greater_than_activation(1.0, 0.0, band)
+    with pytest.raises(TaskError, match="band"):
+        tasks.AltitudeTask([0, 0, FLOOR_Z], 1.0, band)
+
+
+# --- inequality tasks: activation, reference rate, velocity damper ---------------------
+
+
+def test_altitude_rows_follow_the_velocity_damper(robot):
+    """x >= x_min: lower = gain (x_min - x), upper = +inf, x_star = x_min + band."""
+    gain, x_min, band, max_rate = 0.8, 2.0, 1.0, 0.5
+    task = tasks.AltitudeTask(
+        [5.0, 5.0, FLOOR_Z], minimum=x_min, band=band, gain=gain, max_rate=max_rate
+    )
+    for altitude in [0.5, 1.9, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 10.0]:
+        place(robot, z=FLOOR_Z + altitude, roll=0.3, pitch=-0.2, yaw=1.0)
+        rows = task.compute(robot)
+        assert rows.x[0] == pytest.approx(altitude)
+        s = np.clip((altitude - x_min) / band, 0, 1)
+        assert rows.activation[0] == pytest.approx((1 + np.cos(np.pi * s)) / 2)
+        expected_lower = min(gain * (x_min - altitude), max_rate)
+        assert rows.lower[0] == pytest.approx(expected_lower)
+        assert rows.upper[0] == np.inf
+        expected_rate = gain * (x_min + band - altitude) if altitude < x_min + band else 0.0
+        expected_rate = np.clip(expected_rate, -max_rate, max_rate)
+        assert rows.xdot[0] == pytest.approx(expected_rate)
+        # consistency: the analytic rate satisfies the QP bound wherever it acts
+        if rows.activation[0] > 0:
+            assert rows.xdot[0] >= rows.lower[0]
+        # satisfied objective -> negative lower bound (approach allowed)
+        assert (rows.lower[0] < 0) == (altitude > x_min)
+    assert task.kind is Kind.INEQUALITY and task.category is Category.SAFETY
+
+
+def test_horizontal_attitude_is_an_upper_bound_on_the_tilt(robot):
+    """x <= x_max: upper = gain (x_max - x), lower = -inf, 1 beyond the threshold."""
+    gain, x_max, band = 1.5, 0.1, 0.05
+    task = tasks.HorizontalAttitudeTask(maximum=x_max, band=band, gain=gain)
+    for roll, pitch in [(0.0, 0.0), (0.02, 0.0), (0.0, -0.06), (0.07, 0.0), (0.0, 0.2)]:
+        place(robot, roll=roll, pitch=pitch, yaw=2.0)
+        tilt = np.arccos(np.cos(roll) * np.cos(pitch))  # angle between k_b and k_w
+        rows = task.compute(robot)
+        assert rows.x[0] == pytest.approx(tilt, abs=1e-12)
+        s = np.clip((x_max - tilt) / band, 0, 1)
+        assert rows.activation[0] == pytest.approx((1 + np.cos(np.pi * s)) / 2)
+        assert rows.upper[0] == pytest.approx(gain * (x_max - tilt))
+        assert rows.lower[0] == -np.inf
+        expected = gain * (x_max - band - tilt) if tilt > x_max - band else 0.0
+        assert rows.xdot[0] == pytest.approx(expected)
+        if rows.activation[0] > 0:
+            assert rows.xdot[0] <= rows.upper[0]
+    place(robot, roll=0.0, pitch=0.0)
+    assert np.all(task.jacobian(robot) == 0.0)  # at rho = 0: the norm's minimum
+
+
+def test_joint_limits_are_two_sided(robot):
+    gain, band, margin = 2.0, 0.2, 0.05
+    task = tasks.JointLimitsTask(band=band, margin=margin, gain=gain)
+    q = mid_joints(robot)
+    lo, hi = robot.joint_lower + margin, robot.joint_upper - margin
+    q[0] = lo[0] - 0.01  # violated lower limit
+    q[1] = hi[1] - 0.1  # inside the upper band: activation (1 + cos(pi/2)) / 2 = 0.5
+    place(robot, q=q)
+    rows = task.compute(robot)
+    assert np.allclose(rows.x, q)
+    assert rows.activation[0] == 1.0 and rows.activation[1] == pytest.approx(0.5)
+    assert np.all(rows.activation[2:] == 0.0)
+    assert rows.xdot[0] == pytest.approx(gain * (lo[0] + band - q[0]))  # pushes up
+    assert rows.xdot[1] == pytest.approx(gain * (hi[1] - band - q[1]))  # pushes down
+    assert np.all(rows.xdot[2:] == 0.0)
+    assert np.allclose(rows.lower, gain * (lo - q)) and np.allclose(rows.upper, gain * (hi - q))
+    assert rows.lower[0] > 0 and rows.upper[1] > 0 and rows.lower[1] < 0
+    J = task.jacobian(robot)
+    assert (
+        np.array_equal(J[:, : robot.n_arm], np.eye(robot.n_arm)) and not J[:, robot.n_arm :].any()
+    )
+
+
+# --- equality tasks ----------------------------------------------------------------------
+
+
+def test_equality_reference_rate_and_saturation(robot):
+    place(robot, z=-20.0)
+    goal = np.array([4.0, 2.0, -17.0])
+    error = goal - np.array([1.0, -2.0, -20.0])  # norm sqrt(9 + 16 + 9)
+    rows = tasks.VehiclePositionTask(goal, gain=0.5).compute(robot)
+    assert np.allclose(rows.xdot, 0.5 * error)
+    assert np.array_equal(rows.lower, rows.xdot) and np.array_equal(rows.upper, rows.xdot)
+    assert np.all(rows.activation == 1.0)
+    saturated = tasks.VehiclePositionTask(goal, gain=0.5, max_rate=0.3).compute(robot)
+    assert np.linalg.norm(saturated.xdot) == pytest.approx(0.3)
+    assert np.allclose(saturated.xdot, 0.3 * error / np.linalg.norm(error))
+
+
+def test_orientation_error_is_the_rotation_vector(robot):
+    place(robot, yaw=0.5)
+    task = tasks.VehicleOrientationTask([0.0, 0.0, 0.0], gain=2.0)
+    rows = task.compute(robot)
+    assert np.allclose(rows.x, [0.0, 0.0, 0.5])
+    assert np.allclose(rows.xdot, [0.0, 0.0, -1.0])
+    # L(rho) rho = rho: the exact Jacobian keeps the axis (w aligned with rho)
+    l = robot.n_arm  # noqa: E741
+    w_b = np.array([0.0, 0.0, -1.0])
+    ydot = np.concatenate((np.zeros(l + 3), w_b))
+    assert np.allclose(task.jacobian(robot) @ ydot, [0.0, 0.0, -1.0])
+    # the notes' form n n^T + N(theta), written out
+    rho = np.array([0.3, -1.1, 0.7])
+    theta = np.linalg.norm(rho)
+    n = rho / theta
+    nx = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    P = np.eye(3) - np.outer(n, n)
+    N = theta / 2 * (1 / np.tan(theta / 2) * np.eye(3) - nx) @ P
+    L = tasks.geometry.rotation_vector_rate_matrix(rho)
+    assert np.allclose(L, np.outer(n, n) + N)
+    assert np.allclose(L, pin.Jlog3(pin.exp3(rho)).T)  # inverse left Jacobian of SO(3)
+
+
+def test_log3_near_zero_and_pi():
+    rng = np.random.default_rng(0)
+    for angle in [0.0, 1e-9, 1e-4, 0.5, 2.9, 3.05, np.pi - 1e-7]:
+        axis = rng.standard_normal(3)
+        axis /= np.linalg.norm(axis)
+        rho = tasks.geometry.log3(pin.exp3(axis * angle))
+        assert np.allclose(rho, axis * angle, atol=1e-8)
+
+
+def test_heading_error_wraps(robot):
+    place(robot, yaw=3.0)
+    rows = tasks.VehicleHeadingTask(-3.0, gain=1.0).compute(robot)
+    assert rows.x[0] == pytest.approx(6.0 - 2 * np.pi)
+    assert rows.xdot[0] == pytest.approx(2 * np.pi - 6.0)
+
+
+def test_manipulability_is_product_of_singular_values(robot):
+    rng = np.random.default_rng(3)
+    place(robot, q=rng.uniform(robot.joint_lower, robot.joint_upper))
+    J = robot.frame_jacobian("tool")[:, : robot.n_arm]
+    expected = np.sqrt(np.linalg.det(J @ J.T if robot.n_arm >= 6 else J.T @ J))
+    assert tasks.ManipulabilityTask().manipulability(robot) == pytest.approx(expected)
+    assert not tasks.ManipulabilityTask().jacobian(robot)[:, robot.n_arm :].any()
+
+
+def test_obstacle_distance_between_spheres(robot):
+    place(robot)
+    R, p = robot.frame_pose("tool")
+    center = p + np.array([0.0, 0.0, -1.0])
+    task = tasks.ObstacleAvoidanceTask([(center, 0.3)], [("tool", 0.1)], minimum=0.2, band=0.3)
+    assert task.value(robot)[0] == pytest.approx(1.0 - 0.3 - 0.1)
+    offset = tasks.ObstacleAvoidanceTask(
+        [(center, 0.3)], [tasks.BodySphere("tool", 0.1, tuple(R.T @ [0.0, 0.0, -0.2]))]
+    )
+    assert offset.value(robot)[0] == pytest.approx(0.8 - 0.4)
+
+
+def test_camera_centering_angle(robot):
+    place(robot, yaw=0.4)
+    R, p = robot.frame_pose("camera")
+    axis = R[:, 2]
+    side = R[:, 0]
+    target = p + 5.0 * (np.cos(0.2) * axis + np.sin(0.2) * side)
+    assert tasks.CameraCenteringTask(target).value(robot)[0] == pytest.approx(0.2)
+
+
+def test_velocity_tasks(robot):
+    place(robot)
+    l = robot.n_arm  # noqa: E741
+    rows = tasks.VehicleMotionTask().compute(robot)
+    assert rows.J.shape == (6, l + 6) and np.array_equal(rows.J[:, l:], np.eye(6))
+    assert np.all(rows.xdot == 0.0) and np.all(rows.lower == 0) and np.all(rows.upper == 0)
+    surge = tasks.VehicleMotionTask(rate=[0.5, 0, 0, 0, 0, 0]).compute(robot)
+    assert np.allclose(surge.xdot, [0.5, 0, 0, 0, 0, 0])
+    assert tasks.ArmFixedTask().tag == "[E, constraint]"
+    assert tasks.VehicleMotionTask(category="constraint").category is Category.CONSTRAINT
+
+
+# --- stack, levels and backends ----------------------------------------------------------
+
+
+def realistic_stack(robot, goal, goal_rotation):
+    return tasks.PriorityStack(
+        [
+            [tasks.JointLimitsTask(band=0.1)],
+            [tasks.AltitudeTask([0, 0, FLOOR_Z], minimum=1.5, band=1.0)],
+            [tasks.HorizontalAttitudeTask(maximum=0.1, band=0.05)],
+            [tasks.ManipulabilityTask(0.005, 0.005)],
+            tasks.PriorityGroup(
+                [
+                    tasks.ToolPositionTask(goal, gain=0.5, max_rate=0.3),
+                    tasks.ToolOrientationTask(goal_rotation, gain=0.5, max_rate=0.3),
+                ],
+                name="tool pose",
+            ),
+            [tasks.ArmShapeTask(mid_joints(robot), gain=0.2)],
+            [tasks.MinimumVelocityTask()],
+        ],
+        robot=robot,
+    )
+
+
+def test_stack_builds_levels(robot):
+    place(robot)
+    R, p = robot.frame_pose("tool")
+    stack = realistic_stack(robot, p + [0.3, 0.1, -0.2], R)
+    problem = stack.build(robot)
+    l = robot.n_arm  # noqa: E741
+    assert [level.m for level in problem.levels] == [l, 1, 1, 1, 6, l, l + 6]
+    assert all(level.n == l + 6 for level in problem.levels)
+    assert problem.levels[4].name == "tool pose"
+    assert problem.levels[0].name == "joint limits"
+    assert problem.build_time > 0.0
+    tool = problem.rows[4]
+    assert [r.task for r in tool] == ["tool position", "tool orientation"]
+    assert np.array_equal(problem.levels[4].J, np.vstack([r.J for r in tool]))
+    assert np.array_equal(problem.levels[4].xdot, np.concatenate([r.xdot for r in tool]))
+    assert "tool pose" in problem.describe()
+    hard = tasks.PriorityStack([tasks.PriorityGroup([tasks.ArmFixedTask()], hard=True)])
+    assert hard.build(robot).levels[0].hard
+
+
+@pytest.mark.parametrize("backend", ["icat", "tp"])
+def test_closed_loop_reaches_the_tool_goal(robot, backend):
+    """Solve, integrate, repeat: the tool reaches a goal 0.4 m away, safety kept."""
+    place(robot, z=FLOOR_Z + 3.0, yaw=0.3)
+    R, p = (a.copy() for a in robot.frame_pose("tool"))
+    goal = p + np.array([0.25, -0.2, -0.2])
+    goal_rotation = pin.exp3(np.array([0.0, 0.3, 0.2])) @ R
+    stack = realistic_stack(robot, goal, goal_rotation)
+    robot = robot.copy()
+    dt = 0.05
+    for _ in range(400):
+        solution = tpqp.solve(stack.build(robot).levels, backend)
+        robot.integrate_inplace(solution.ydot, dt)
+    R_end, p_end = robot.frame_pose("tool")
+    assert np.linalg.norm(p_end - goal) < 5e-3  # [m]
+    assert np.linalg.norm(pin.log3(R_end @ goal_rotation.T)) < 1e-2  # [rad]
+    assert robot.vehicle_position[2] - FLOOR_Z > 1.5 - 0.05  # altitude kept
+    tilt = np.arccos(np.clip(robot.vehicle_rotation[2, 2], -1, 1))
+    assert tilt < 0.1 + 0.01
+
+
+# --- bad input ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("gain", [-1.0, 0.0, np.nan, np.inf, "fast"])
+def test_bad_gain(gain):
+    with pytest.raises(TaskError, match="gain"):
+        tasks.ToolPositionTask([0, 0, 0], gain=gain)
+
+
+def test_bad_task_parameters(robot):
+    with pytest.raises(TaskError, match="max_rate"):
+        tasks.ToolPositionTask([0, 0, 0], max_rate=-1.0)
+    with pytest.raises(TaskError, match=r"goal must have shape \(3,\)"):
+        tasks.ToolPositionTask([0, 0])
+    with pytest.raises(TaskError, match=r"goal\[1\] is nan"):
+        tasks.VehiclePositionTask([0, np.nan, 0])
+    with pytest.raises(TaskError, match="not a rotation"):
+        tasks.ToolOrientationTask(2 * np.eye(3))
+    with pytest.raises(TaskError, match="category"):
+        tasks.ToolPositionTask([0, 0, 0], category="urgent")
+    with pytest.raises(TaskError, match="wider than the threshold"):
+        tasks.HorizontalAttitudeTask(maximum=0.1, band=0.2)
+    with pytest.raises(TaskError, match="overlap"):
+        tasks.JointLimitsTask(band=2.0).bind(robot)
+    with pytest.raises(TaskError, match="margin"):
+        tasks.JointLimitsTask(margin=-0.1)
+    with pytest.raises(TaskError, match="no arm joint 'elbow'"):
+        tasks.ArmShapeTask([0.0], joints=["elbow"]).bind(robot)
+    with pytest.raises(TaskError, match="preferred has 2 entries"):
+        tasks.ArmShapeTask([0.0, 0.0]).bind(robot)
+    with pytest.raises(TaskError, match="seafloor_normal must be non-zero"):
+        tasks.AltitudeTask([0, 0, 0], seafloor_normal=[0, 0, 0])
+    with pytest.raises(TaskError, match="rows must be one of"):
+        tasks.ManipulabilityTask(rows="position")
+    with pytest.raises(TaskError, match="obstacle 0 radius must be >= 0"):
+        tasks.ObstacleAvoidanceTask([([0, 0, 0], -1.0)])
+    with pytest.raises(TaskError, match="minimum .* above maximum"):
+        tasks.PointingTask([1, 0, 0], frame="tool", axis=[0, 0, 1], minimum=1.0, maximum=0.5)
+    with pytest.raises(TaskError, match="transition activation"):
+        tasks.MinimumVelocityTask().compute(robot, transition=1.5)
+
+
+def test_unknown_frame_fails_at_stack_construction(robot):
+    task = tasks.ToolPositionTask([0, 0, 0], frame="gripper")
+    with pytest.raises(ModelError, match="no frame 'gripper'"):
+        tasks.PriorityStack([[task]], robot=robot)
+
+
+def test_vehicle_task_on_a_fixed_base_arm():
+    from importlib import resources
+
+    with resources.as_file(resources.files("tpqp") / "data" / "uvms7.urdf") as path:
+        arm = FixedBaseArm.from_urdf(path)
+    with pytest.raises(TaskError, match="needs a vehicle"):
+        tasks.HorizontalAttitudeTask().bind(arm)
+    with pytest.raises(TaskError, match="has no camera frame"):
+        tasks.CameraCenteringTask([1, 0, 0]).bind(arm)
+
+
+def test_bad_stacks(robot):
+    task = tasks.MinimumVelocityTask()
+    with pytest.raises(TaskError, match="two priority groups"):
+        tasks.PriorityStack([[task], [task]])
+    with pytest.raises(TaskError, match="at least one"):
+        tasks.PriorityStack([])
+    with pytest.raises(TaskError, match="is empty"):
+        tasks.PriorityStack([[]])
+    with pytest.raises(TaskError, match="expected a tpqp.tasks.Task"):
+        tasks.PriorityStack([["joint limits"]])
+
+
+def test_undefined_state_is_reported(robot):
+    place(robot)
+    p = robot.frame_pose("camera")[1]
+    with pytest.raises(TaskError, match="target is at the frame origin"):
+        tasks.CameraCenteringTask(p.copy()).value(robot)
+    place(robot, pitch=np.pi / 2)
+    with pytest.raises(TaskError, match="yaw is undefined"):
+        tasks.VehicleHeadingTask(0.0).value(robot)
