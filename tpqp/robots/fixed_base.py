@@ -27,8 +27,6 @@ EXAMPLE_ROBOT_TOOL_FRAMES = {
     "ur3": ("tool0", "ee_link"),
     "ur5": ("tool0", "ee_link"),
     "ur10": ("tool0", "ee_link"),
-    "iiwa": ("iiwa_link_ee", "iiwa_link_7"),
-    "kinova": ("j2s6s200_end_effector",),
 }
 
 
