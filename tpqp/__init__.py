@@ -27,6 +27,7 @@ from .backends import (
     register_backend,
     solve,
 )
+from .certify import Certificate, certify
 from .exceptions import BackendNotFound, ProblemError, SolverFailed, TpqpError
 from .level import Level, minimum_velocity_level, validate_hierarchy, with_minimum_velocity
 from .solution import LevelDiagnostics, Solution, Status, residuals, violations
@@ -36,6 +37,7 @@ __all__ = [
     "Backend",
     "BackendNotFound",
     "BackendSpec",
+    "Certificate",
     "Level",
     "LevelDiagnostics",
     "ProblemError",
@@ -45,6 +47,7 @@ __all__ = [
     "Status",
     "TpqpError",
     "available_backends",
+    "certify",
     "minimum_velocity_level",
     "missing_backends",
     "register_backend",

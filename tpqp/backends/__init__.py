@@ -5,7 +5,7 @@ are never imported here: a backend checks for its modules with
 ``importlib.util.find_spec`` and imports them when it is first built.
 """
 
-from . import icat_, tp_  # noqa: F401  (register the analytic backends)
+from . import daqp_hier_, hqp_, icat_, tp_, weighted_  # noqa: F401  (register built-ins)
 from .registry import (
     Backend,
     BackendSpec,
