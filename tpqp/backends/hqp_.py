@@ -143,6 +143,11 @@ class HierarchicalQP(Backend):
             False goes through ``qpsolvers.solve_problem`` (same answers).
         rtol: rank tolerance of fixed equality rows, relative to the level's
             Frobenius norm (as the ``tp`` backend).
+        fallback: QP solver that retries a level whose QP failed (None: no
+            retry). The answer records it (``extras["paths"]``: ``qp:a->b``,
+            ``extras["fallbacks"]``), so a benchmark can count them. DAQP
+            0.11 declares some feasible, degenerate level QPs infeasible; the
+            generic ``hqp`` backend retries those with quadprog.
         hold_margin: how far a held inequality row may move past its optimal
             slack, against round-off. None: 1e-10 for the active-set solvers
             (daqp, quadprog: exact answers) and the profile's tolerance for the
@@ -158,6 +163,7 @@ class HierarchicalQP(Backend):
         "native": True,
         "rtol": 1e-10,
         "hold_margin": None,
+        "fallback": None,
     }
 
     def check_options(self) -> None:
@@ -169,6 +175,9 @@ class HierarchicalQP(Backend):
         self.native = bool(self.options["native"])
         solver = self.options["solver"]
         names = _solver_names(solver)
+        fallback = self.options["fallback"]
+        if fallback is not None:
+            names = [*names, str(fallback)]
         if not names:
             raise ProblemError(f"backend {self.name!r}: option solver={solver!r} names no solver")
         for name in names:
@@ -235,6 +244,7 @@ class HierarchicalQP(Backend):
         held = _Held(n)
         ranks: list[int | None] = [None] * len(levels)
         paths: list[str] = [""] * len(levels)
+        fallbacks: list[tuple[int, str]] = []
         order = [k for k, lv in enumerate(levels) if lv.hard]
         order += [k for k, lv in enumerate(levels) if not lv.hard]
 
@@ -249,7 +259,7 @@ class HierarchicalQP(Backend):
                 solver=solver,
                 native_status=native,
                 partial=True,
-                extras={"paths": paths, "order": order},
+                extras={"paths": paths, "order": order, "fallbacks": fallbacks},
             )
 
         for k in order:
@@ -300,24 +310,18 @@ class HierarchicalQP(Backend):
             if y_new is None and r == 0:
                 y_new, paths[k] = y, "no freedom"
             if y_new is None:
-                result = self._level_qp(
-                    solver,
-                    k,
-                    y,
-                    Z,
-                    held,
-                    Aw,
-                    bw,
-                    Ji,
-                    li,
-                    ui,
-                    weights[ineq] if weights is not None else None,
-                    row_tol,
-                )
+                wi = weights[ineq] if weights is not None else None
+                qp_args = (k, y, Z, held, Aw, bw, Ji, li, ui, wi, row_tol)
+                result = self._level_qp(solver, *qp_args)
+                paths[k] = f"qp:{solver}"
+                fallback = self.options["fallback"]
+                if result.status is not Status.SOLVED and fallback is not None:
+                    fallbacks.append((k, result.native))
+                    result = self._level_qp(str(fallback), *qp_args)
+                    paths[k] = f"qp:{solver}->{fallback}"
                 if result.status is not Status.SOLVED or result.x is None:
                     return failure(k, solver, result.status, result.native)
                 y_new = y + Z @ result.x[:r]
-                paths[k] = f"qp:{solver}"
                 if not _held_within(held, y_new, 100 * tol + 1e-9):
                     return failure(
                         k, solver, Status.INACCURATE, "answer leaves the held constraints"
@@ -373,7 +377,12 @@ class HierarchicalQP(Backend):
             backend=self.name,
             options=dict(self.options),
             ranks=ranks,
-            extras={"paths": paths, "order": order, "regularization": self.regularization},
+            extras={
+                "paths": paths,
+                "order": order,
+                "fallbacks": fallbacks,
+                "regularization": self.regularization,
+            },
         )
 
     def _level_qp(self, solver, k, y, Z, held, Aw, bw, Ji, li, ui, wi, row_tol):
@@ -417,9 +426,19 @@ def _solver_names(solver: Any) -> list[str]:
     return []
 
 
+class GenericHierarchicalQP(HierarchicalQP):
+    """``hqp``: the cascade with the recommended defaults (daqp, quadprog fallback)."""
+
+    defaults = {**HierarchicalQP.defaults, "fallback": "quadprog"}
+
+
 register_backend(
     BackendSpec(
-        "hqp", HierarchicalQP, "cascade of hierarchical QPs; choose the QP solver(s) with solver="
+        "hqp",
+        GenericHierarchicalQP,
+        "cascade of hierarchical QPs (daqp, quadprog fallback); choose with solver=",
+        requires=("daqp", "quadprog"),
+        extra="all",
     )
 )
 for _solver, (_module, _extra) in SOLVER_MODULES.items():
