@@ -107,3 +107,39 @@ def lexicographic_least_squares(levels: list[tpqp.Level], rtol: float = 1e-10) -
         y = y + Z @ z
         Z = Z @ Vt[rank:].T
     return y
+
+
+def mixed_stack(
+    rng: np.random.Generator, n: int = 13, levels: int | None = None, box: bool = True
+) -> list[tpqp.Level]:
+    """Hard box bounds, then 2-6 levels mixing one-sided inequality and equality rows.
+
+    The box (``|ydot_i| <= b_i``, ``b_i`` in [0.3, 2]) is a hard level and
+    contains 0, so it is feasible. Inequality rows are velocity dampers
+    ``J ydot >= l`` (``l`` of either sign) or ``J ydot <= u``; some levels hold
+    two-sided rows. Conflicts between levels are common: about 40 rows for 13
+    variables.
+    """
+    out: list[tpqp.Level] = []
+    if box:
+        b = rng.uniform(0.3, 2.0, n)
+        out.append(tpqp.Level(np.eye(n), lower=-b, upper=b, hard=True, name="box"))
+    count = int(rng.integers(2, 7)) if levels is None else levels
+    for k in range(count):
+        m = int(rng.integers(2, 8))
+        J = rng.standard_normal((m, n))
+        lower = np.full(m, -np.inf)
+        upper = np.full(m, np.inf)
+        kinds = rng.integers(0, 4, m)
+        target = rng.uniform(-1.5, 1.5, m)
+        for i, kind in enumerate(kinds):
+            if kind == 0:  # equality
+                lower[i] = upper[i] = target[i]
+            elif kind == 1:  # J y >= l
+                lower[i] = target[i]
+            elif kind == 2:  # J y <= u
+                upper[i] = target[i]
+            else:  # two-sided band
+                lower[i], upper[i] = target[i] - 0.3, target[i] + 0.3
+        out.append(tpqp.Level(J, lower=lower, upper=upper, name=f"mix{k}"))
+    return out

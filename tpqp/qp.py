@@ -20,6 +20,7 @@ Paths:
   that want them, so no conversion warning).
 - native ``daqp``: ``daqp.solve`` on the two-sided rows directly, no
   conversion (the fast path for control loops).
+- native ``quadprog``: ``quadprog.solve_qp`` directly, its errors kept.
 - native ``proxqp``: one proxsuite dense QP object per slot (per level),
   updated and warm-started from the previous control step when the sizes
   match.
@@ -86,14 +87,14 @@ class QPSolver:
         solver: qpsolvers name (``"osqp"``, ``"daqp"``, ...) or ``"cvxpy"``.
         profile: tolerance profile name or :class:`~tpqp.profiles.Profile`.
         native: use tpqp's fast path through the solver's own API where one
-            exists (daqp, proxqp); False goes through qpsolvers.
+            exists (daqp, proxqp, quadprog); False goes through qpsolvers.
     """
 
     def __init__(self, solver: str, profile: str | Profile = "default", native: bool = True):
         self.solver = solver
         self.profile = get_profile(profile)
         self.settings = solver_settings(solver, self.profile)
-        self.native = native and solver in ("daqp", "proxqp")
+        self.native = native and solver in ("daqp", "proxqp", "quadprog")
         self._slots: dict[Any, Any] = {}
         if solver == "cvxpy":
             self._cp = importlib.import_module("cvxpy")
@@ -101,6 +102,8 @@ class QPSolver:
             self._daqp = importlib.import_module("daqp")
         elif self.native and solver == "proxqp":
             self._proxsuite = importlib.import_module("proxsuite")
+        elif self.native and solver == "quadprog":
+            self._quadprog = importlib.import_module("quadprog")
         else:
             self._qpsolvers = importlib.import_module("qpsolvers")
             if solver not in self._qpsolvers.available_solvers:
@@ -135,6 +138,8 @@ class QPSolver:
                 result = self._solve_daqp(H, f, C, lo, hi)
             elif self.native and self.solver == "proxqp":
                 result = self._solve_proxqp(H, f, C, lo, hi, slot)
+            elif self.native and self.solver == "quadprog":
+                result = self._solve_quadprog(H, f, C, lo, hi)
             else:
                 result = self._solve_qpsolvers(H, f, C, lo, hi)
         except Exception as error:  # solver errors are failures, never escape
@@ -144,6 +149,43 @@ class QPSolver:
         ):
             result.status = Status.NON_FINITE
         return result
+
+    def solve_proximal(
+        self,
+        H: NDArray[np.float64],
+        f: NDArray[np.float64],
+        C: NDArray[np.float64],
+        lo: NDArray[np.float64],
+        hi: NDArray[np.float64],
+        x0: NDArray[np.float64],
+        rho: float = 1.0,
+        max_iter: int = 100,
+        slot: Any = None,
+    ) -> QPResult:
+        """Proximal-point iterations from the feasible point ``x0``.
+
+        ``x_{k+1} = argmin 1/2 x^T H x + f^T x + rho/2 ||x - x_k||^2`` under the
+        same constraints: every inner QP is well conditioned (``H + rho I``),
+        and a fixed point is a minimizer of the original QP. Dual active-set
+        solvers (daqp, quadprog) declare some degenerate, only positive
+        semidefinite level QPs infeasible; this is how the cascade retries them.
+        """
+        n = H.shape[0]
+        Hr = H + rho * np.eye(n)
+        x = np.array(x0, dtype=float)
+        step_tol = max(self.profile.tol, 1e-12)
+        result = QPResult(x, Status.SOLVED, "solved")
+        for iteration in range(1, max_iter + 1):
+            result = self.solve(Hr, f - rho * x, C, lo, hi, slot=slot)
+            if result.status is not Status.SOLVED or result.x is None:
+                return result
+            step = float(np.linalg.norm(result.x - x))
+            x = result.x
+            if step <= step_tol * (1.0 + float(np.linalg.norm(x))):
+                return QPResult(x, Status.SOLVED, f"solved (proximal, {iteration} iterations)")
+        return QPResult(
+            None, Status.MAX_ITER, f"proximal iterations did not converge ({max_iter})"
+        )
 
     # --- qpsolvers ----------------------------------------------------------
 
@@ -182,6 +224,19 @@ class QPSolver:
             return QPResult(np.array(x), Status.SOLVED, "optimal")
         native = _DAQP_EXIT.get(exitflag, f"exitflag {exitflag}")
         return QPResult(None, classify_native_status(native), native)
+
+    # --- quadprog ----------------------------------------------------------
+
+    def _solve_quadprog(self, H, f, C, lo, hi) -> QPResult:
+        # quadprog: min 1/2 x^T G x - a^T x  s.t.  C^T x >= b (the first meq as equalities)
+        upper, lower = np.isfinite(hi), np.isfinite(lo)
+        A = np.vstack([-C[upper], C[lower]])
+        b = np.concatenate([-hi[upper], lo[lower]])
+        try:
+            x = self._quadprog.solve_qp(H, -f, A.T.copy(), b, 0)[0]
+        except ValueError as error:  # quadprog reports failures as ValueError
+            return QPResult(None, classify_native_status(str(error)), str(error))
+        return QPResult(np.array(x), Status.SOLVED, "solved")
 
     # --- proxqp -------------------------------------------------------------
 
@@ -237,6 +292,7 @@ class QPSolver:
 
 
 _DAQP_EXIT = {
+    3: "no degrees of freedom left (hierarchy)",
     2: "soft optimal",
     -1: "infeasible",
     -2: "cycling",

@@ -197,6 +197,8 @@ class HierarchicalQP(Backend):
                     f"pip install 'tpqp[{extra}]'"
                 )
         self._qp: dict[str, QPSolver] = {}
+        #: a row whose optimal slack exceeds this is violated: fixed, not held
+        self.fix_threshold = 10 * self.profile.tol
         if self.options["hold_margin"] is None:
             exact = all(name in EXACT_SOLVERS for name in names)
             self.hold_margin = 1e-10 if exact else self.profile.tol
@@ -314,6 +316,13 @@ class HierarchicalQP(Backend):
                 qp_args = (k, y, Z, held, Aw, bw, Ji, li, ui, wi, row_tol)
                 result = self._level_qp(solver, *qp_args)
                 paths[k] = f"qp:{solver}"
+                if result.status is not Status.SOLVED:
+                    # x = [0; current slack] is feasible by construction, so a
+                    # failure here is the solver's, not the problem's: retry
+                    # with proximal iterations from that point
+                    fallbacks.append((k, result.native))
+                    result = self._level_qp(solver, *qp_args, proximal=True)
+                    paths[k] = f"qp:{solver}+proximal"
                 fallback = self.options["fallback"]
                 if result.status is not Status.SOLVED and fallback is not None:
                     fallbacks.append((k, result.native))
@@ -330,14 +339,23 @@ class HierarchicalQP(Backend):
             # fix this level at its optimum: equality rows by the null space ...
             if rank and Vt is not None:
                 Z = Z @ Vt[rank:].T
-            # ... inequality rows by holding them at their optimal slack
+            # ... inequality rows at their optimal slack: a violated row (w != 0)
+            # stays exactly where it is at every lexicographic optimum (the
+            # optimal slack is unique), so it is fixed like an equality row, by
+            # the null space; that keeps degenerate active sets (more active rows
+            # than freedom) out of the later QPs. Satisfied rows are held.
+            slack = 0.0
             if ineq.any():
                 Jy = Ji @ y_new
                 w = Jy - np.clip(Jy, li, ui)
-                held.add(Ji, li + np.minimum(w, 0.0) - margin, ui + np.maximum(w, 0.0) + margin)
                 slack = float(np.linalg.norm(w))
-            else:
-                slack = 0.0
+                violated = np.abs(w) > self.fix_threshold
+                if violated.any() and Z.shape[1]:
+                    _, sv, Vtv = np.linalg.svd(Ji[violated] @ Z, full_matrices=True)
+                    Z = Z @ Vtv[int((sv > row_tol).sum()) :].T
+                kept = ~violated
+                if kept.any():
+                    held.add(Ji[kept], li[kept] - margin, ui[kept] + margin)
             if level.hard:
                 eq_residual = float(np.linalg.norm(Je @ y_new - be)) if eq.any() else 0.0
                 if max(slack, eq_residual) > hard_tol:  # y is still the last good answer
@@ -385,8 +403,8 @@ class HierarchicalQP(Backend):
             },
         )
 
-    def _level_qp(self, solver, k, y, Z, held, Aw, bw, Ji, li, ui, wi, row_tol):
-        """One level's QP in ``x = [z; w_I]``."""
+    def _level_qp(self, solver, k, y, Z, held, Aw, bw, Ji, li, ui, wi, row_tol, proximal=False):
+        """One level's QP in ``x = [z; w_I]`` (by proximal iterations if asked)."""
         r = Z.shape[1]
         mi = Ji.shape[0]
         H = np.zeros((r + mi, r + mi))
@@ -405,6 +423,11 @@ class HierarchicalQP(Backend):
         C[Ch.shape[0] :, r:] = -np.eye(mi)
         lo = np.concatenate([hlo, li - Jy])
         hi = np.concatenate([hhi, ui - Jy])
+        if proximal:
+            Jy_free = Ji @ y
+            x0 = np.zeros(r + mi)
+            x0[r:] = Jy_free - np.clip(Jy_free, li, ui)  # z = 0 with its slack: feasible
+            return self._qp_solver(solver).solve_proximal(H, f, C, lo, hi, x0, slot=k)
         return self._qp_solver(solver).solve(H, f, C, lo, hi, slot=k)
 
 
