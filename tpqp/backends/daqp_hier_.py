@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..level import Level
-from ..profiles import get_profile, solver_settings
+from ..profiles import solver_settings
 from ..qp import _DAQP_EXIT, classify_native_status
 from ..solution import Solution
 from .registry import Backend, BackendSpec, register_backend
@@ -41,8 +41,7 @@ class DAQPHierarchical(Backend):
     defaults = {"profile": "default"}
 
     def check_options(self) -> None:
-        self.profile = get_profile(self.options["profile"])
-        self.options["profile"] = self.profile.name
+        self.profile = self.profile_option()
         self.settings = solver_settings("daqp", self.profile)
         self.settings.pop("eps_prox", None)  # H = I is positive definite
         self._daqp = importlib.import_module("daqp")

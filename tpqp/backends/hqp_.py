@@ -58,7 +58,7 @@ import numpy as np
 
 from ..exceptions import ProblemError
 from ..level import Level
-from ..profiles import PROFILES, get_profile
+from ..profiles import PROFILES
 from ..qp import QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
@@ -167,8 +167,7 @@ class HierarchicalQP(Backend):
     }
 
     def check_options(self) -> None:
-        self.profile = get_profile(self.options["profile"])
-        self.options["profile"] = self.profile.name
+        self.profile = self.profile_option()
         self.regularization = self.number("regularization")
         self.rtol = self.number("rtol")
         self.weighted = bool(self.options["weight_by_activation"])

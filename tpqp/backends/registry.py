@@ -21,6 +21,7 @@ import numpy as np
 
 from ..exceptions import BackendNotFound, ProblemError, SolverFailed
 from ..level import Level, validate_hierarchy
+from ..profiles import Profile, get_profile
 from ..solution import Solution, Status
 
 __all__ = [
@@ -72,6 +73,12 @@ class Backend:
                 f"{', '.join(map(repr, allowed))}"
             )
         return str(value)
+
+    def profile_option(self) -> Profile:
+        """Option ``profile`` as a :class:`~tpqp.profiles.Profile` (its name recorded)."""
+        profile = get_profile(self.options["profile"])
+        self.options["profile"] = profile.name
+        return profile
 
     def number(self, option: str, *, minimum: float = 0.0, strict: bool = False) -> float:
         """Return option ``option`` as a finite float ``>= minimum`` (``>`` if strict)."""

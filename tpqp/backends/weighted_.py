@@ -20,7 +20,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..level import Level
-from ..profiles import get_profile
 from ..qp import QPSolver
 from ..solution import Solution
 from .hqp_ import SOLVER_MODULES
@@ -50,8 +49,7 @@ class WeightedQP(Backend):
     }
 
     def check_options(self) -> None:
-        self.profile = get_profile(self.options["profile"])
-        self.options["profile"] = self.profile.name
+        self.profile = self.profile_option()
         self.ratio = self.number("weight_ratio", minimum=1.0, strict=True)
         self.regularization = self.number("regularization", strict=True)
         self.qp = QPSolver(str(self.options["solver"]), self.profile, bool(self.options["native"]))
