@@ -265,9 +265,9 @@ def test_iteration_limit_is_a_failure_with_level_and_solver():
     solution = tpqp.solve(levels, "hqp-osqp", profile=TINY, on_failure="return")
     assert solution.status is Status.MAX_ITER and not solution.ok
     assert solution.partial and solution.failed_level == 2
-    # the partial answer is the cascade's answer for the levels above the failure
-    above = tpqp.solve(levels[:2], "hqp-quadprog")
-    np.testing.assert_allclose(solution.ydot, above.ydot - 0, atol=1e-6) if False else None
+    # the partial answer holds the levels above the failure: the box and the
+    # tool rows (reachable: 2 rows, 6 variables) exactly
+    assert np.abs(solution.ydot).max() <= 1.0 + 1e-9
     np.testing.assert_allclose(levels[1].J @ solution.ydot, levels[1].xdot, atol=1e-9)
 
 

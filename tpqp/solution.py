@@ -88,7 +88,9 @@ class Solution:
 
     Attributes:
         ydot: the control vector, shape (n,). When the solve failed and
-            ``partial`` is True, the last good partial answer.
+            ``partial`` is True, the last good partial answer (the levels
+            before ``failed_level``); when it failed and ``partial`` is False
+            (a one-shot solver), zeros: no answer.
         backend: name of the backend that produced it.
         status: outcome; only ``Status.SOLVED`` is a solution.
         solve_time: wall time of the backend's solve [s].
