@@ -165,9 +165,10 @@ class Level:
         self, value: ArrayLike, field: str, m: int, forbidden: float
     ) -> NDArray[np.float64]:
         arr = self._vector(value, field, m)
-        bad = np.isnan(arr) | (arr == forbidden)
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
+        # one comparison rejects NaN and the forbidden infinity together
+        ok = arr < forbidden if forbidden > 0 else arr > forbidden
+        if not ok.all():
+            row = int(np.flatnonzero(~ok)[0])
             allowed = "-inf" if forbidden > 0 else "+inf"
             raise ProblemError(
                 f"{self._label()}: row {row} of {field} is {float(arr[row])!r}; "
