@@ -59,7 +59,7 @@ import numpy as np
 from ..exceptions import ProblemError
 from ..level import Level
 from ..profiles import PROFILES
-from ..qp import QPSolver
+from ..qp import QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
 
@@ -422,12 +422,22 @@ class HierarchicalQP(Backend):
         C[Ch.shape[0] :, r:] = -np.eye(mi)
         lo = np.concatenate([hlo, li - Jy])
         hi = np.concatenate([hhi, ui - Jy])
+        x0 = np.zeros(r + mi)
+        x0[r:] = Jy - np.clip(Jy, li, ui)  # z = 0 with its current slack: feasible
+        qp = self._qp_solver(solver)
         if proximal:
-            Jy_free = Ji @ y
-            x0 = np.zeros(r + mi)
-            x0[r:] = Jy_free - np.clip(Jy_free, li, ui)  # z = 0 with its slack: feasible
-            return self._qp_solver(solver).solve_proximal(H, f, C, lo, hi, x0, slot=k)
-        return self._qp_solver(solver).solve(H, f, C, lo, hi, slot=k)
+            result = qp.solve_proximal(H, f, C, lo, hi, x0, slot=k)
+        else:
+            result = qp.solve(H, f, C, lo, hi, slot=k)
+        if result.status is Status.SOLVED and result.x is not None:
+            # an answer worse than the known feasible start is not a solution
+            x = result.x
+            value, start = 0.5 * x @ H @ x + f @ x, 0.5 * x0 @ H @ x0 + f @ x0
+            if value > start + 10 * self.profile.tol * (1.0 + abs(start)):
+                result = QPResult(
+                    None, Status.INACCURATE, f"{result.native}, but worse than the feasible start"
+                )
+        return result
 
 
 def _held_within(held: _Held, y: np.ndarray, slack: float) -> bool:
