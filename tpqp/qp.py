@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from .profiles import Profile, get_profile, solver_settings
 from .solution import Status
 
-__all__ = ["QPResult", "QPSolver", "make_qp_solver", "classify_native_status", "qp_solvers"]
+__all__ = ["QPResult", "QPSolver", "classify_native_status", "qp_solvers"]
 
 #: Bound magnitude passed for an infinite bound to solvers that reject inf.
 BIG = 1e20
@@ -315,8 +315,3 @@ def _qpsolvers_native_status(solver: str, extras: dict[str, Any]) -> str:
     if "status" in extras:
         return str(extras["status"]).rsplit(".", 1)[-1]
     return "not found (no native status reported)"
-
-
-def make_qp_solver(solver: str, profile: str | Profile = "default", native: bool = True):
-    """Build a :class:`QPSolver` (see its arguments)."""
-    return QPSolver(solver, profile, native)

@@ -56,12 +56,11 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import ProblemError
+from ..exceptions import BackendNotFound, ProblemError
 from ..level import Level
-from ..profiles import PROFILES
 from ..qp import QPResult, QPSolver
 from ..solution import Solution, Status
-from .registry import Backend, BackendSpec, register_backend
+from .registry import Backend, BackendSpec, _module_available, register_backend
 
 #: import name of each qpsolvers solver, and its tpqp extra
 SOLVER_MODULES: dict[str, tuple[str, str]] = {
@@ -99,7 +98,7 @@ class _Held:
 
         A QP answer is accurate to the solver's tolerance only: it may leave a
         held row by that much. Widening by what it left (at most the check in
-        :func:`_held_within`) keeps the current point feasible for every later
+        the check after each QP) keeps the current point feasible for every later
         level, so round-off cannot make a later QP infeasible; the price, a
         higher level worsened by solver accuracy, is what :func:`tpqp.certify`
         measures.
@@ -109,11 +108,12 @@ class _Held:
             np.minimum(self.lo, Gy - margin, out=self.lo)
             np.maximum(self.hi, Gy + margin, out=self.hi)
 
-    def satisfied(self, y: np.ndarray) -> bool:
+    def holds(self, y: np.ndarray, slack: float = 0.0) -> bool:
+        """Every held row holds at ``y``, within ``slack``."""
         if not self.lo.size:
             return True
         Gy = self.G @ y
-        return bool(((Gy >= self.lo) & (Gy <= self.hi)).all())
+        return bool(((Gy >= self.lo - slack) & (Gy <= self.hi + slack)).all())
 
     def in_subspace(self, y: np.ndarray, Z: np.ndarray, row_tol: float):
         """Held rows in ``z`` coordinates: ``lo - G y <= (G Z) z <= hi - G y``."""
@@ -185,12 +185,8 @@ class HierarchicalQP(Backend):
                     f"backend {self.name!r}: unknown QP solver {name!r}; "
                     f"known: {', '.join(SOLVER_MODULES)}"
                 )
-            from .registry import _module_available
-
             module, extra = SOLVER_MODULES[name]
             if not _module_available(module):
-                from ..exceptions import BackendNotFound
-
                 raise BackendNotFound(
                     f"backend {self.name!r}: QP solver {name!r} is not installed: "
                     f"pip install 'tpqp[{extra}]'"
@@ -302,7 +298,7 @@ class HierarchicalQP(Backend):
                 assert U is not None and s is not None and Vt is not None
                 z = Vt[:rank].T @ ((U[:, :rank].T @ bw) / s[:rank])
                 candidate = y + Z @ z
-                if held.satisfied(candidate):
+                if held.holds(candidate):
                     y_new, paths[k] = candidate, "closed-form"
             elif not eq.any():
                 Jy = Ji @ y
@@ -330,7 +326,7 @@ class HierarchicalQP(Backend):
                 if result.status is not Status.SOLVED or result.x is None:
                     return failure(k, solver, result.status, result.native)
                 y_new = y + Z @ result.x[:r]
-                if not _held_within(held, y_new, 100 * tol + 1e-9):
+                if not held.holds(y_new, 100 * tol + 1e-9):
                     return failure(
                         k, solver, Status.INACCURATE, "answer leaves the held constraints"
                     )
@@ -369,7 +365,7 @@ class HierarchicalQP(Backend):
         # the remaining freedom minimizes ||ydot||^2
         if Z.shape[1]:
             candidate = y - Z @ (Z.T @ y)
-            if held.satisfied(candidate):
+            if held.holds(candidate):
                 y = candidate
             else:
                 solver = self._default_solver()
@@ -381,7 +377,7 @@ class HierarchicalQP(Backend):
                 if result.status is not Status.SOLVED or result.x is None:
                     return failure(None, solver, result.status, result.native)
                 y_min = y + Z @ result.x
-                if not _held_within(held, y_min, 100 * tol + 1e-9):
+                if not held.holds(y_min, 100 * tol + 1e-9):
                     return failure(
                         None,
                         solver,
@@ -440,14 +436,6 @@ class HierarchicalQP(Backend):
         return result
 
 
-def _held_within(held: _Held, y: np.ndarray, slack: float) -> bool:
-    """Held rows hold at ``y`` within ``slack`` (checks a solver's answer)."""
-    if not held.lo.size:
-        return True
-    Gy = held.G @ y
-    return bool(((Gy >= held.lo - slack) & (Gy <= held.hi + slack)).all())
-
-
 def _solver_names(solver: Any) -> list[str]:
     if isinstance(solver, str):
         return [solver]
@@ -485,4 +473,4 @@ for _solver, (_module, _extra) in SOLVER_MODULES.items():
         )
     )
 
-__all__ = ["HierarchicalQP", "SOLVER_MODULES", "PROFILES"]
+__all__ = ["HierarchicalQP", "SOLVER_MODULES"]

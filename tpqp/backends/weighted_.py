@@ -21,7 +21,7 @@ import numpy as np
 
 from ..level import Level
 from ..qp import QPSolver
-from ..solution import Solution
+from ..solution import Solution, Status
 from .hqp_ import SOLVER_MODULES
 from .registry import Backend, BackendSpec, register_backend
 
@@ -108,7 +108,7 @@ class WeightedQP(Backend):
         hi = np.concatenate(hi_blocks) if hi_blocks else np.zeros(0)
         result = self.qp.solve(H, f, C, lo, hi, slot="weighted")
         extras = {"weights": weights}
-        if result.x is None or result.status.value != "solved":
+        if result.x is None or result.status is not Status.SOLVED:
             return Solution(
                 ydot=np.zeros(n),
                 backend=self.name,
