@@ -98,6 +98,7 @@ SOLVER_SETTINGS: dict[str, Callable[[Profile], dict[str, Any]]] = {
         "primal_feasibility_tolerance": p.tol,
         "dual_feasibility_tolerance": p.tol,
         "time_limit": p.time_limit,
+        "output_flag": False,
     },
     "piqp": lambda p: {"eps_abs": p.tol, "eps_rel": 0.0, "max_iter": 500},
     "scs": lambda p: {

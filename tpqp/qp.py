@@ -29,7 +29,10 @@ Paths:
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
+import sys
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -59,6 +62,32 @@ class QPResult:
     x: NDArray[np.float64] | None
     status: Status
     native: str
+
+
+#: solvers whose C code prints to stdout even when told not to (OSQP 1.x
+#: prints "Polishing not needed ..." whatever its verbose flag; highspy prints
+#: its banner when the first Highs object is made)
+_CHATTY = frozenset({"osqp", "highs"})
+
+
+@contextlib.contextmanager
+def _quiet_stdout():  # type: ignore[no-untyped-def]
+    """Send the process's file descriptor 1 to /dev/null for the duration."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # no real stdout (e.g. some notebook kernels)
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 1)
+    finally:
+        os.close(saved)
 
 
 def classify_native_status(text: str) -> Status:
@@ -201,7 +230,8 @@ class QPSolver:
 
             P, G = sparse.csc_matrix(H), sparse.csc_matrix(G)
         problem = qpsolvers.Problem(P, f, G if h.size else None, h if h.size else None)
-        with warnings.catch_warnings():
+        quiet = _quiet_stdout() if self.solver in _CHATTY else contextlib.nullcontext()
+        with warnings.catch_warnings(), quiet:
             warnings.simplefilter("ignore")
             solution = qpsolvers.solve_problem(problem, solver=self.solver, **self.settings)
         if solution.found:

@@ -1,0 +1,54 @@
+"""Vehicle-arm scenarios, closed-loop simulation and comparison metrics.
+
+Needs the ``robot`` extra (Pinocchio). Typical use::
+
+    from tpqp import sim
+    result = sim.simulate("uvms-reach", "icat", seed=0)
+    print(result.metrics().summary())
+    table = sim.compare("uvms-navigate-grasp", ["tp", "icat", "hqp-daqp"])
+    print(table.format())
+"""
+
+from __future__ import annotations
+
+from .metrics import (
+    METRIC_COLUMNS,
+    Comparison,
+    RunMetrics,
+    compare,
+    run_metrics,
+    trajectory_distance,
+)
+from .scenarios import (
+    ActionSwitch,
+    ErrorMeasure,
+    Scenario,
+    ScenarioNotFound,
+    available_scenarios,
+    describe_scenarios,
+    make_scenario,
+    scenario_names,
+)
+from .simulation import ON_FAILURE, Run, SimulationResult, simulate, velocity_limits
+
+__all__ = [
+    "METRIC_COLUMNS",
+    "ActionSwitch",
+    "Comparison",
+    "Run",
+    "RunMetrics",
+    "compare",
+    "run_metrics",
+    "trajectory_distance",
+    "ErrorMeasure",
+    "ON_FAILURE",
+    "Scenario",
+    "ScenarioNotFound",
+    "SimulationResult",
+    "available_scenarios",
+    "describe_scenarios",
+    "make_scenario",
+    "scenario_names",
+    "simulate",
+    "velocity_limits",
+]

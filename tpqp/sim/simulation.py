@@ -1,0 +1,451 @@
+"""Closed-loop kinematic simulation of a scenario with any backend.
+
+At each control step ``k`` (time ``t_k = k dt``) :func:`simulate` fires the
+scenario's due action switches, builds the levels of the current state,
+solves them, and integrates ``ydot`` over ``dt`` on the configuration
+manifold (``pin.integrate``: the vehicle pose moves on SE(3), the arm joints
+additively). It records what a comparison needs (time, configuration,
+``ydot``, every task's value and activation, per-level violations and
+residuals, per-step build and solve time and status, the tool and vehicle
+poses and the scenario's errors) as NumPy arrays in a
+:class:`SimulationResult`, which also exports a tidy (long-format) table.
+
+A step whose solver fails is recorded with its status; the run then stops
+(``on_failure="stop"``, the default) or goes on with the robot held still
+for that step (``ydot = 0``, ``on_failure="continue"``). A failed step never
+moves the robot with a partial or non-finite velocity.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..backends import Solver
+from ..exceptions import SolverFailed, TpqpError
+from ..solution import Status, residuals, violations
+from .scenarios import ActionSwitch, Scenario, make_scenario
+
+__all__ = [
+    "ON_FAILURE",
+    "Run",
+    "SimulationResult",
+    "VEHICLE_VELOCITY_LIMIT",
+    "simulate",
+    "velocity_limits",
+]
+
+ON_FAILURE = ("stop", "continue")
+#: vehicle velocity limits of the plant, ``[v_b; w_b]`` [m/s, rad/s]
+VEHICLE_VELOCITY_LIMIT = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+
+
+def velocity_limits(robot: Any) -> NDArray[np.float64]:
+    """The plant's limit on every entry of ``ydot`` (arm joints, then the vehicle)."""
+    limits = np.asarray(robot.joint_velocity_limit, dtype=float)
+    limits = np.where(np.isfinite(limits) & (limits > 0.0), limits, np.inf)
+    if robot.has_vehicle:
+        limits = np.concatenate([limits, VEHICLE_VELOCITY_LIMIT])
+    return limits
+
+
+@dataclass(frozen=True)
+class InequalityInfo:
+    """Thresholds of an inequality task, to measure its margins afterwards."""
+
+    minimum: NDArray[np.float64]
+    maximum: NDArray[np.float64]
+
+
+@dataclass
+class SimulationResult:
+    """The record of one closed-loop run; ``N`` is the number of steps run.
+
+    Attributes:
+        scenario: scenario name.
+        backend: the backend's name.
+        seed: the scenario's seed.
+        dt: control period [s].
+        t: times of the recorded states [s], shape (N + 1,): ``t[k]`` is the
+            state step ``k`` solved at, ``t[N]`` the final state (a run
+            stopped by a failure ends at the failed step's state: N states).
+        configuration: Pinocchio configurations, shape (N + 1, nq).
+        ydot: commanded velocities (the backend's answer), shape (N, n)
+            (zero on a failed step).
+        applied: velocities applied to the plant (``ydot`` scaled down to
+            the velocity limits when ``saturate``), shape (N, n).
+        status: per step, the solver's :class:`tpqp.Status`.
+        solve_time: per-step solve time [s] (the backend's own timer), shape (N,).
+        step_time: per-step wall time of the ``solve`` call [s], shape (N,).
+        build_time: per-step time to build the levels from the tasks [s], shape (N,).
+        level_names: names of the levels, highest priority first.
+        violations: per step and level, the bound violation of ``J ydot``, shape (N, L).
+        residuals: per step and level, ``||A (xdot - J ydot)||``, shape (N, L).
+        values: per task, its value at every recorded state, shape (N + 1, m).
+        activations: per task, its row activations at every state (transition
+            included), shape (N + 1, m).
+        errors: per scenario error (tool position, ...), shape (N + 1,).
+        tool_position: tool origin in the world, shape (N + 1, 3).
+        tool_rotation: tool orientation, shape (N + 1, 3, 3).
+        vehicle: vehicle pose ``eta``, shape (N + 1, 6), or None (fixed base).
+        switches: ``(step, t, action)`` of every action switch.
+        stopped: the run stopped early on a solver failure.
+        messages: the failures' messages, ``(step, text)``.
+        scenario_info: what the metrics read from the scenario (thresholds,
+            safety task names, inequality thresholds, transition duration).
+    """
+
+    scenario: str
+    backend: str
+    seed: int
+    dt: float
+    t: NDArray[np.float64]
+    configuration: NDArray[np.float64]
+    ydot: NDArray[np.float64]
+    applied: NDArray[np.float64]
+    status: list[Status]
+    solve_time: NDArray[np.float64]
+    step_time: NDArray[np.float64]
+    build_time: NDArray[np.float64]
+    level_names: list[str]
+    violations: NDArray[np.float64]
+    residuals: NDArray[np.float64]
+    values: dict[str, NDArray[np.float64]]
+    activations: dict[str, NDArray[np.float64]]
+    errors: dict[str, NDArray[np.float64]]
+    tool_position: NDArray[np.float64]
+    tool_rotation: NDArray[np.float64]
+    vehicle: NDArray[np.float64] | None
+    switches: list[tuple[int, float, str]]
+    stopped: bool
+    messages: list[tuple[int, str]]
+    scenario_info: dict[str, Any] = field(repr=False)
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps run."""
+        return int(self.ydot.shape[0])
+
+    @property
+    def failures(self) -> int:
+        """Number of steps whose solver did not return a usable answer."""
+        return sum(s is not Status.SOLVED for s in self.status)
+
+    def metrics(self, **kwargs: Any) -> Any:
+        """The run's :class:`tpqp.sim.RunMetrics` (see :func:`tpqp.sim.run_metrics`)."""
+        from .metrics import run_metrics
+
+        return run_metrics(self, **kwargs)
+
+    def to_records(self) -> list[dict[str, Any]]:
+        """Tidy long-format table: one row per (step, series, index).
+
+        Columns: ``step, t, series, index, value``. Series: ``ydot``, ``applied``,
+        ``configuration``, ``value:<task>``, ``activation:<task>``,
+        ``error:<name>``, ``violation`` and ``residual`` (index = level),
+        ``solve_time``, ``build_time``, ``step_time``, ``solved`` (1 or 0).
+        Per-step series have ``N`` rows, per-state series ``N + 1``.
+        """
+        rows: list[dict[str, Any]] = []
+
+        def add(series: str, array: NDArray[np.float64], states: bool) -> None:
+            data = np.asarray(array, dtype=float)
+            if data.ndim == 1:
+                data = data[:, None]
+            for k in range(data.shape[0]):
+                for i in range(data.shape[1]):
+                    rows.append(
+                        {"step": k, "t": float(self.t[k]), "series": series, "index": i,
+                         "value": float(data[k, i])}
+                    )  # fmt: skip
+
+        add("ydot", self.ydot, False)
+        add("applied", self.applied, False)
+        add("configuration", self.configuration, True)
+        for name, values in self.values.items():
+            add(f"value:{name}", values, True)
+        for name, values in self.activations.items():
+            add(f"activation:{name}", values, True)
+        for name, values in self.errors.items():
+            add(f"error:{name}", values, True)
+        add("violation", self.violations, False)
+        add("residual", self.residuals, False)
+        add("solve_time", self.solve_time, False)
+        add("build_time", self.build_time, False)
+        add("step_time", self.step_time, False)
+        add("solved", np.array([s is Status.SOLVED for s in self.status], dtype=float), False)
+        return rows
+
+    def write_csv(self, path: str | Path) -> Path:
+        """Write :meth:`to_records` to ``path`` (CSV with a header); return the path."""
+        path = Path(path)
+        with path.open("w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=["step", "t", "series", "index", "value"])
+            writer.writeheader()
+            writer.writerows(self.to_records())
+        return path
+
+    def __repr__(self) -> str:
+        return (
+            f"SimulationResult({self.scenario!r}, {self.backend!r}, seed={self.seed}, "
+            f"{self.steps} steps, {self.failures} failures{', stopped' if self.stopped else ''})"
+        )
+
+
+def _solver(backend: str | Solver, options: Mapping[str, Any]) -> tuple[Solver, str]:
+    if isinstance(backend, Solver):
+        if options:
+            raise TpqpError("give backend options to the Solver, not to simulate(), with a Solver")
+        return backend, backend.name
+    if not isinstance(backend, str):
+        raise TpqpError(f"backend must be a name or a tpqp.Solver, got {type(backend).__name__}")
+    solver = Solver(backend, on_failure="return", **options)
+    return solver, backend
+
+
+def _scenario_info(scenario: Scenario) -> dict[str, Any]:
+    from ..tasks import InequalityTask
+
+    inequalities = {
+        task.name: InequalityInfo(np.array(task.minimum), np.array(task.maximum))
+        for task in scenario.stack.tasks
+        if isinstance(task, InequalityTask)
+    }
+    actions = scenario.stack.actions
+    return {
+        "errors": {e.name: e for e in scenario.errors},
+        "safety": tuple(scenario.safety),
+        "inequalities": inequalities,
+        "transition_duration": None if actions is None else actions.duration,
+        "horizon": scenario.horizon,
+    }
+
+
+class Run:
+    """One closed-loop run, advanced a step at a time (what :func:`simulate` loops over).
+
+    Several runs can be stepped in lockstep (the benchmark interleaves
+    backends this way). Arguments as :func:`simulate`; ``hook(k, problem,
+    solution)`` is called after each solve, outside the timed region (the
+    benchmark times cold solves and certifies sampled steps there).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        backend: str | Solver = "icat",
+        *,
+        seed: int = 0,
+        steps: int | None = None,
+        on_failure: str = "stop",
+        saturate: bool = True,
+        hook: Callable[[int, Any, Any], None] | None = None,
+        **options: Any,
+    ) -> None:
+        if on_failure not in ON_FAILURE:
+            raise TpqpError(f"on_failure must be one of {ON_FAILURE}, got {on_failure!r}")
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario, seed)
+        self.solver, self.backend = _solver(backend, options)
+        if steps is None:
+            steps = scenario.steps
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise TpqpError(f"steps must be a positive integer, got {steps!r}")
+        actions = scenario.stack.actions
+        if actions is not None and actions.switch_time != 0.0:
+            raise TpqpError(
+                f"scenario {scenario.name!r} has already switched actions; build a fresh one "
+                "with make_scenario() for each run"
+            )
+        names = [task.name for task in scenario.stack.tasks]
+        if len(set(names)) != len(names):
+            raise TpqpError(f"scenario {scenario.name!r}: task names must be unique, got {names}")
+        scenario.reset()
+        self.scenario = scenario
+        self.on_failure = on_failure
+        self.hook = hook
+        self.total = int(steps)
+        robot = scenario.robot
+        n = robot.n
+        self.k = 0
+        self.stopped = False
+        self._limits = velocity_limits(robot) if saturate else np.full(n, np.inf)
+        self._configurations = [robot.configuration.copy()]
+        self._ydot = np.zeros((self.total, n))
+        self._applied = np.zeros((self.total, n))
+        self._solve_time = np.zeros(self.total)
+        self._step_time = np.zeros(self.total)
+        self._build_time = np.zeros(self.total)
+        self._status: list[Status] = []
+        self._violations: list[NDArray[np.float64]] = []
+        self._residuals: list[NDArray[np.float64]] = []
+        self._values: dict[str, list[NDArray[np.float64]]] = {name: [] for name in names}
+        self._activations: dict[str, list[NDArray[np.float64]]] = {name: [] for name in names}
+        self._errors: dict[str, list[float]] = {e.name: [] for e in scenario.errors}
+        self._tools: list[NDArray[np.float64]] = []
+        self._rotations: list[NDArray[np.float64]] = []
+        self._vehicles: list[NDArray[np.float64]] = []
+        self._pending: list[ActionSwitch] = list(scenario.switches)
+        self._switches: list[tuple[int, float, str]] = []
+        self._messages: list[tuple[int, str]] = []
+        self._level_names: list[str] = []
+
+    @property
+    def done(self) -> bool:
+        """Every step ran, or the run stopped on a failure."""
+        return self.stopped or self.k >= self.total
+
+    def _record_state(self, problem: Any) -> None:
+        robot = self.scenario.robot
+        for rows in problem.rows:
+            for r in rows:
+                self._values[r.task].append(np.array(r.x, dtype=float))
+                self._activations[r.task].append(np.array(r.activation, dtype=float))
+        for measure in self.scenario.errors:
+            self._errors[measure.name].append(measure.function(robot))
+        R, p = robot.frame_pose(robot.tool_frame)
+        self._tools.append(p.copy())
+        self._rotations.append(R.copy())
+        if robot.has_vehicle:
+            self._vehicles.append(robot.eta)
+
+    def step(self) -> Status:
+        """Run control step ``k``: switch actions, build, solve, integrate. Return its status."""
+        if self.done:
+            raise TpqpError("this run is over: every step ran or it stopped on a failure")
+        scenario, robot, k = self.scenario, self.scenario.robot, self.k
+        t = k * scenario.dt
+        while self._pending and self._pending[0].due(robot, t):
+            switch = self._pending.pop(0)
+            scenario.stack.actions.switch(switch.action, t)
+            self._switches.append((k, t, switch.action))
+        problem = scenario.stack.build(robot, t)
+        if not self._level_names:
+            self._level_names = [level.name for level in problem.levels]
+        self._record_state(problem)
+        failure = None
+        start = time.perf_counter_ns()
+        try:
+            solution = self.solver.solve(problem.levels)
+        except SolverFailed as exc:  # a Solver built with on_failure="raise"
+            solution = exc.solution
+            failure = str(exc)
+        self._step_time[k] = (time.perf_counter_ns() - start) * 1e-9
+        self._build_time[k] = problem.build_time
+        ydot = None if solution is None else solution.ydot
+        status = Status.FAILED if solution is None else solution.status
+        if solution is not None:
+            self._solve_time[k] = solution.solve_time
+        solved = status is Status.SOLVED and ydot is not None and bool(np.isfinite(ydot).all())
+        if status is Status.SOLVED and not solved:
+            status = Status.NON_FINITE
+        if not solved:
+            if failure is None:
+                failure = f"step {k} (t = {t:.3f} s): {self.backend} returned {status.value}"
+            self._messages.append((k, failure))
+            ydot = np.zeros(robot.n)
+        if self.hook is not None:
+            self.hook(k, problem, solution)
+        self._status.append(status)
+        self._ydot[k] = ydot
+        self._violations.append(violations(problem.levels, ydot))
+        self._residuals.append(residuals(problem.levels, ydot))
+        self.k = k + 1
+        if not solved and self.on_failure == "stop":
+            self.stopped = True
+            return status
+        scale = float(np.min(self._limits / np.maximum(np.abs(ydot), 1e-300)))
+        self._applied[k] = ydot * min(1.0, scale)
+        robot.integrate_inplace(self._applied[k], scenario.dt)
+        self._configurations.append(robot.configuration.copy())
+        return status
+
+    def result(self) -> SimulationResult:
+        """The record so far (call once the run is :attr:`done`)."""
+        scenario, robot, run = self.scenario, self.scenario.robot, self.k
+        if not self.stopped and len(self._tools) < len(self._configurations):
+            # the final state (a stopped run ends at its failed step's state)
+            self._record_state(scenario.stack.build(robot, run * scenario.dt))
+        states = len(self._configurations)
+        dt = scenario.dt
+        return SimulationResult(
+            scenario=scenario.name,
+            backend=self.backend,
+            seed=scenario.seed,
+            dt=dt,
+            t=dt * np.arange(states),
+            configuration=np.array(self._configurations),
+            ydot=self._ydot[:run].copy(),
+            applied=self._applied[:run].copy(),
+            status=list(self._status),
+            solve_time=self._solve_time[:run].copy(),
+            step_time=self._step_time[:run].copy(),
+            build_time=self._build_time[:run].copy(),
+            level_names=list(self._level_names),
+            violations=np.array(self._violations).reshape(run, -1),
+            residuals=np.array(self._residuals).reshape(run, -1),
+            values={key: np.array(v[:states]) for key, v in self._values.items()},
+            activations={key: np.array(v[:states]) for key, v in self._activations.items()},
+            errors={key: np.array(v[:states]) for key, v in self._errors.items()},
+            tool_position=np.array(self._tools[:states]),
+            tool_rotation=np.array(self._rotations[:states]),
+            vehicle=np.array(self._vehicles[:states]) if robot.has_vehicle else None,
+            switches=list(self._switches),
+            stopped=self.stopped,
+            messages=list(self._messages),
+            scenario_info=_scenario_info(scenario),
+        )
+
+
+def simulate(
+    scenario: Scenario | str,
+    backend: str | Solver = "icat",
+    *,
+    seed: int = 0,
+    steps: int | None = None,
+    on_failure: str = "stop",
+    saturate: bool = True,
+    hook: Callable[[int, Any, Any], None] | None = None,
+    **options: Any,
+) -> SimulationResult:
+    """Run ``scenario`` in closed loop with ``backend``.
+
+    Args:
+        scenario: a :class:`Scenario`, or a name for :func:`make_scenario`
+            (with ``seed``). A given Scenario object is reset to its start
+            first; its action manager must not have switched yet.
+        backend: a backend name (a reusable :class:`tpqp.Solver` is built
+            with ``options``) or a :class:`tpqp.Solver`.
+        seed: the scenario's seed when ``scenario`` is a name.
+        steps: number of control steps (default: the scenario's horizon / dt).
+        on_failure: ``"stop"`` or ``"continue"`` (hold still for the step).
+        saturate: the plant's actuators saturate: a commanded ``ydot`` beyond
+            the robot's velocity limits (arm joints: the model's; vehicle:
+            :data:`VEHICLE_VELOCITY_LIMIT`) is scaled down uniformly (its
+            direction kept) before it is integrated. The record keeps both
+            the commanded and the applied velocity.
+        hook: called as ``hook(k, problem, solution)`` after every solve,
+            outside the timed region.
+        **options: backend options (with a backend name).
+
+    Returns:
+        The :class:`SimulationResult`.
+
+    Raises:
+        TpqpError: bad ``steps`` or ``on_failure``, unknown backend or
+            scenario, bad options.
+    """
+    run = Run(
+        scenario, backend, seed=seed, steps=steps, on_failure=on_failure, saturate=saturate,
+        hook=hook, **options,
+    )  # fmt: skip
+    while not run.done:
+        run.step()
+    return run.result()
