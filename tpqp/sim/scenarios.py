@@ -31,8 +31,9 @@ The catalogue (:func:`scenario_names`), each on the 7-joint arm
   goal pushes it further: it is the tool pose of a configuration beyond the
   limit, so the vehicle has to make up what the joint may not do.
 - ``random``: a random reachable goal (the tool pose of a random
-  configuration inside every safety objective) from a random start, for
-  Monte-Carlo runs over seeds.
+  configuration inside every safety objective; the tool position only on
+  the 4-joint arm, which cannot orient the tool without tilting the
+  vehicle) from a random start, for Monte-Carlo runs over seeds.
 
 and, when ``example-robot-data`` is installed (``tpqp[example-robots]``),
 ``arm-reach``: a fixed-base Panda reaching a pose of a random reference
@@ -294,7 +295,7 @@ def _manipulability(tasks: Any, variant: str) -> Any:
     # mu is the product of the 6 (or 4) singular values of the arm's tool
     # Jacobian: small numbers; these thresholds sit well below the values of
     # comfortable configurations and above the stretched ones.
-    minimum = 0.004 if variant == "uvms7" else 0.002
+    minimum = 0.004 if variant == "uvms7" else 0.001
     return tasks.ManipulabilityTask(
         minimum=minimum, band=minimum, rows="all" if variant == "uvms7" else "linear",
         gain=1.0, max_rate=0.05, name="manipulability",
@@ -390,7 +391,8 @@ def _navigate(variant: str, seed: int) -> Scenario:
     return Scenario(
         name="", description="vehicle to a waypoint, horizontal attitude and altitude kept",
         seed=seed, robot=robot, stack=stack, initial=robot.configuration.copy(), dt=0.05,
-        horizon=20.0, errors=errors, safety=("joint limits", "altitude", "horizontal attitude"),
+        # the start violates the attitude prerequisite on purpose: not a safety task here
+        horizon=20.0, errors=errors, safety=("joint limits", "altitude"),
         goals={"vehicle position": waypoint, "vehicle heading": np.array([heading])},
     )  # fmt: skip
 
@@ -548,7 +550,10 @@ def _random(variant: str, seed: int) -> Scenario:
     q0, q_ref = configurations
     reference = _reference_configuration(robot, eta_ref, q_ref)
     robot.set_state(eta0, q0)
-    errors, goals = _tool_errors(robot, reference)
+    # the 4-joint arm cannot orient the tool without tilting the vehicle,
+    # which the attitude prerequisite forbids: its random goals are positions
+    orientation = variant == "uvms7"
+    errors, goals = _tool_errors(robot, reference, orientation=orientation)
     joint_limits, altitude = _safety_tasks(tasks)
     stack = tasks.PriorityStack(
         [
@@ -556,7 +561,7 @@ def _random(variant: str, seed: int) -> Scenario:
             [altitude],
             [_attitude(tasks)],
             [manipulability],
-            _tool_tasks(tasks, goals),
+            _tool_tasks(tasks, goals, orientation),
             [tasks.ArmShapeTask(_mid(robot), gain=0.2, max_rate=0.2, name="arm shape")],
             [tasks.MinimumVelocityTask(name="minimum velocity")],
         ],
