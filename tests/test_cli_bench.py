@@ -1,0 +1,226 @@
+"""The ``tpqp`` command line: every subcommand end to end on tiny sizes, schema, resumption,
+bad arguments."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pinocchio")
+pytest.importorskip("matplotlib")
+
+import tpqp  # noqa: E402
+from tpqp import cli  # noqa: E402
+from tpqp.backends import registry  # noqa: E402
+from tpqp.bench.environment import ENVIRONMENT_KEYS  # noqa: E402
+from tpqp.bench.schema import RESULT_COLUMNS  # noqa: E402
+
+SCENARIO = "uvms-navigate"
+STEPS = "25"
+
+
+def read_csv(path):
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        return reader.fieldnames, list(reader)
+
+
+class FailsOnOddCalls(tpqp.Backend):
+    """icat's answer on even calls, a failure on odd ones (a flaky solver)."""
+
+    def __init__(self, name, **options):
+        super().__init__(name, **options)
+        self.inner = tpqp.Solver("icat")
+        self.calls = 0
+
+    def solve(self, levels, n):
+        self.calls += 1
+        if self.calls % 2:
+            return tpqp.Solution(np.zeros(n), self.name, status=tpqp.Status.FAILED)
+        return self.inner.solve(levels)
+
+
+class Raises(tpqp.Backend):
+    """Raises a foreign exception, as a buggy binding would."""
+
+    def solve(self, levels, n):
+        raise RuntimeError("binding crashed")
+
+
+@pytest.fixture
+def flaky(monkeypatch):
+    for name, factory in (("flaky", FailsOnOddCalls), ("crashes", Raises)):
+        monkeypatch.setitem(registry._REGISTRY, name, tpqp.BackendSpec(name, factory, "for tests"))
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("command", ["bench", "simulate", "report", "demo", "list"])
+def test_every_subcommand_has_help_with_examples(capsys, command):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([command, "--help"])
+    assert exit_.value.code == 0
+    assert "example" in capsys.readouterr().out
+
+
+def test_list(capsys):
+    code, out, _ = run(capsys, "list")
+    assert code == 0
+    assert "hqp-daqp" in out and "daqp 0." in out  # a solver version
+    assert "uvms-navigate-grasp" in out and "arm-reach" in out
+    assert "low_accuracy" in out
+
+
+def test_bench_end_to_end_schema_and_ratios(capsys, tmp_path):
+    out = tmp_path / "bench"
+    code, text, _ = run(
+        capsys, "bench", "--scenario", SCENARIO, "--backend", "tp", "--backend", "hqp-daqp",
+        "--steps", STEPS, "--out", str(out),
+    )  # fmt: skip
+    assert code == 0, text
+    header, rows = read_csv(out / "results.csv")
+    assert tuple(header) == RESULT_COLUMNS
+    assert {(r["backend"], r["profile"]) for r in rows} == {("tp", "-"), ("hqp-daqp", "default")}
+    for r in rows:
+        assert r["status"] == "completed" and int(r["steps"]) == int(STEPS)
+        assert float(r["solved_rate"]) == 1.0
+        assert int(r["cert_samples"]) == int(STEPS) // 20
+    # the ratio is the warm median over the baseline's, in the same run
+    by = {r["backend"]: r for r in rows}
+    assert by["tp"]["baseline"] == "hqp-daqp"
+    expected = float(by["tp"]["warm_median_s"]) / float(by["hqp-daqp"]["warm_median_s"])
+    assert float(by["tp"]["ratio_to_baseline"]) == pytest.approx(expected)
+    assert float(by["hqp-daqp"]["ratio_to_baseline"]) == 1.0
+    payload = json.loads((out / "results.json").read_text())
+    assert payload["columns"] == list(RESULT_COLUMNS)
+    assert set(ENVIRONMENT_KEYS) <= set(payload["environment"])
+    assert payload["environment"]["blas_num_threads"] == "1"
+    assert len(payload["rows"]) == 2 and payload["rows"][0]["seed"] == 0
+    trace = np.load(out / "traces" / f"{SCENARIO}__tp__-__seed0.npz")
+    assert trace["t"].shape == (int(STEPS) + 1,) and trace["jump"].shape == (int(STEPS) - 1,)
+    # the recorded max jump is the trace's
+    assert float(by["tp"]["max_jump"]) == pytest.approx(trace["jump"].max())
+    report = (out / "report.md").read_text()
+    assert SCENARIO in report and "hqp-daqp" in report
+    # tpqp report rebuilds it from the saved files
+    (out / "report.md").unlink()
+    code, text, _ = run(capsys, "report", str(out))
+    assert code == 0 and (out / "report.md").read_text() == report
+
+
+def test_bench_resumes_and_reruns(capsys, tmp_path):
+    out = str(tmp_path / "bench")
+    args = ["bench", "--scenario", SCENARIO, "--steps", STEPS, "--out", out]
+    assert run(capsys, *args, "--backend", "tp")[0] == 0
+    _, first = read_csv(tmp_path / "bench" / "results.csv")
+    assert run(capsys, *args, "--backend", "tp", "--backend", "icat")[0] == 0
+    _, second = read_csv(tmp_path / "bench" / "results.csv")
+    assert [r["backend"] for r in second] == ["icat", "tp"]
+    old = next(r for r in second if r["backend"] == "tp")
+    assert old == first[0]  # skipped, not run again
+    assert run(capsys, *args, "--backend", "tp", "--rerun")[0] == 0
+    _, third = read_csv(tmp_path / "bench" / "results.csv")
+    rerun = next(r for r in third if r["backend"] == "tp")
+    assert rerun["wall_s"] != old["wall_s"] and len(third) == 2
+    # a second seed adds rows
+    assert run(capsys, *args, "--backend", "tp", "--seeds", "2")[0] == 0
+    _, fourth = read_csv(tmp_path / "bench" / "results.csv")
+    assert sorted((r["backend"], r["seed"]) for r in fourth) == [
+        ("icat", "0"), ("tp", "0"), ("tp", "1"),
+    ]  # fmt: skip
+
+
+def test_solver_failures_mid_benchmark_are_recorded(capsys, tmp_path, flaky):
+    out = tmp_path / "bench"
+    code, text, _ = run(
+        capsys, "bench", "--scenario", SCENARIO, "--backend", "flaky", "--backend", "crashes",
+        "--backend", "tp", "--steps", "10", "--out", str(out),
+    )  # fmt: skip
+    assert code == 0
+    _, rows = read_csv(out / "results.csv")
+    by = {r["backend"]: r for r in rows}
+    assert by["flaky"]["status"] == "completed"
+    assert int(by["flaky"]["failures"]) == 5 and float(by["flaky"]["solved_rate"]) == 0.5
+    assert "returned failed" in by["flaky"]["message"]
+    assert by["crashes"]["status"] == "error" and "binding crashed" in by["crashes"]["message"]
+    assert by["tp"]["status"] == "completed" and float(by["tp"]["solved_rate"]) == 1.0
+    assert "binding crashed" in text
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["bench", "--scenario", "uvms-nowhere"], "uvms-nowhere"),
+        (["bench", "--backend", "hqp-nosolver"], "hqp-nosolver"),
+        (["bench", "--steps", "-3"], "-3"),
+        (["bench", "--steps", "0"], "0"),
+        (["bench", "--profile", "sloppy"], "sloppy"),
+        (["simulate", "uvms-nowhere"], "uvms-nowhere"),
+        (["simulate", SCENARIO, "--backend", "nope"], "nope"),
+        (["report", "/nonexistent/dir"], "results.csv"),
+    ],
+)
+def test_bad_arguments_give_one_line_and_a_nonzero_exit(capsys, argv, needle):
+    try:
+        code = cli.main(argv)
+    except SystemExit as exit_:
+        code = exit_.code
+    _, err = capsys.readouterr()
+    assert code != 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tpqp: error:") and needle in lines[0]
+
+
+def test_unwritable_output(capsys, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    code, _, err = run(capsys, "bench", "--scenario", SCENARIO, "--backend", "tp",
+                       "--steps", "3", "--out", str(blocker / "sub"))  # fmt: skip
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "cannot write" in err
+
+
+def test_simulate_writes_metrics_and_plot(capsys, tmp_path):
+    metrics, plot = tmp_path / "m.csv", tmp_path / "p.png"
+    code, out, _ = run(
+        capsys, "simulate", SCENARIO, "--backend", "icat", "--backend", "hqp-daqp",
+        "--steps", "30", "--out", str(metrics), "--plot", str(plot),
+    )  # fmt: skip
+    assert code == 0
+    assert "| icat |" in out and "max tool distance" in out
+    _, rows = read_csv(metrics)
+    assert [r["backend"] for r in rows] == ["icat", "hqp-daqp"]
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scaling(capsys, tmp_path, monkeypatch):
+    from tpqp.bench import scaling
+
+    calls = {}
+    original = scaling.run_scaling
+
+    def small(backends, **kwargs):  # the CLI's sizes, with 2 repeats
+        calls.update(kwargs)
+        kwargs.update(repeats=2, warmup=1)
+        return original(backends, **kwargs)
+
+    monkeypatch.setattr(scaling, "run_scaling", small)
+    out = tmp_path / "scaling"
+    code, _, _ = run(capsys, "bench", "--scaling", "--quick", "--backend", "tp",
+                     "--backend", "hqp-daqp", "--out", str(out))  # fmt: skip
+    assert code == 0
+    header, rows = read_csv(out / "scaling.csv")
+    assert tuple(header) == scaling.SCALING_COLUMNS
+    sizes = {int(r["n"]) for r in rows if r["sweep"] == "variables"}
+    assert min(sizes) == 6 and max(sizes) >= 50
+    levels = {int(r["n_levels"]) for r in rows if r["sweep"] == "levels"}
+    assert min(levels) == 1 and max(levels) == 10
+    assert all(not math.isnan(float(r["median_s"])) for r in rows)
