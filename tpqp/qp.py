@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import io
 import os
 import sys
 import warnings
@@ -72,22 +73,25 @@ _CHATTY = frozenset({"osqp", "highs"})
 
 @contextlib.contextmanager
 def _quiet_stdout():  # type: ignore[no-untyped-def]
-    """Send the process's file descriptor 1 to /dev/null for the duration."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real stdout (e.g. some notebook kernels)
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            try:
-                yield
-            finally:
-                os.dup2(saved, 1)
-    finally:
-        os.close(saved)
+    """Silence stdout for the duration: Python's ``sys.stdout`` (bindings that print
+    through it, as OSQP's does inside a Jupyter kernel) and file descriptor 1
+    (C code printing directly)."""
+    sys.stdout.flush()
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            saved = os.dup(1)
+        except (OSError, ValueError):  # no file descriptor 1
+            yield
+            return
+        try:
+            with open(os.devnull, "w") as devnull:
+                os.dup2(devnull.fileno(), 1)
+                try:
+                    yield
+                finally:
+                    os.dup2(saved, 1)
+        finally:
+            os.close(saved)
 
 
 def classify_native_status(text: str) -> Status:
