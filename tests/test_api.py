@@ -131,8 +131,14 @@ def test_cli_demo_prints_every_backend(capsys):
     assert "n = 13, 5 levels" in out
 
 
-def test_cli_default_is_demo_and_list(capsys):
-    assert main([]) == 0
+def test_cli_default_is_bench_and_list(capsys, monkeypatch):
+    from tpqp import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "cmd_bench", lambda args: seen.append(args) or 0)
+    assert main([]) == 0  # the embedded benchmark (run for real in tests/test_cli_bench.py)
+    assert seen and seen[0].out == "bench-results" and not seen[0].quick and not seen[0].scenario
+    assert main(["demo", "--repeat", "3"]) == 0
     assert "demo hierarchy" in capsys.readouterr().out
     assert main(["list"]) == 0
     assert "icat" in capsys.readouterr().out
