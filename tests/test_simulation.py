@@ -279,7 +279,7 @@ def test_catalogue():
     described = {name: ok for name, _, ok in sim.describe_scenarios()}
     assert set(described) == set(names)
     scenario = sim.make_scenario("uvms4-reach")
-    assert scenario.robot.n_arm == 4 and scenario.steps == round(scenario.horizon / scenario.dt)
+    assert scenario.robot.n_arm == 4 and scenario.steps == 400  # 20 s at 20 Hz
     assert math.isclose(scenario.dt, 0.05)
 
 

@@ -208,7 +208,7 @@ def _scaling(args: argparse.Namespace, backends: list[str]) -> int:
             levels=(1, 3, 6, 10) if quick else tuple(range(1, 11)),
             repeats=5 if quick else 20,
             seeds=range(args.seeds),
-            progress=lambda done, total: update(done, total) if update else None,
+            progress=update,
         )
     finally:
         close()

@@ -38,7 +38,6 @@ __all__ = [
     "QUICK_SCENARIOS",
     "WARMUP",
     "bench_plan",
-    "read_rows",
     "run_bench",
     "write_rows",
 ]
@@ -72,24 +71,17 @@ def _key(row: dict[str, Any]) -> tuple[str, str, str, int]:
     return (str(row["scenario"]), str(row["backend"]), str(row["profile"]), int(row["seed"]))
 
 
-def read_rows(directory: str | Path) -> list[dict[str, Any]]:
-    """The rows of ``results.csv`` as strings (empty when there is none).
+def _existing_rows(directory: Path) -> dict[tuple[str, str, str, int], dict[str, Any]]:
+    """The typed rows of ``results.csv`` by key (none when there is no file).
 
     Raises:
-        TpqpError: a ``results.csv`` whose header is not :data:`RESULT_COLUMNS`.
+        TpqpError: a ``results.csv`` that is not of this schema.
     """
-    path = Path(directory) / "results.csv"
-    if not path.exists():
-        return []
-    with path.open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != RESULT_COLUMNS:
-            missing = [c for c in RESULT_COLUMNS if c not in (reader.fieldnames or ())]
-            raise TpqpError(
-                f"{path}: not a tpqp results file of schema {SCHEMA_VERSION} "
-                f"(columns differ; missing: {missing or 'none, but the order differs'})"
-            )
-        return list(reader)
+    from .report import load_results
+
+    if not (directory / "results.csv").exists():
+        return {}
+    return {_key(row): row for row in load_results(directory)[0]}
 
 
 def write_rows(
@@ -116,31 +108,11 @@ def write_rows(
         "columns": list(RESULT_COLUMNS),
         "environment": environment,
         "threads": threads,
-        "rows": [{c: plain(_typed(c, row.get(c, ""))) for c in RESULT_COLUMNS} for row in rows],
+        "rows": [{c: plain(row.get(c, "")) for c in RESULT_COLUMNS} for row in rows],
     }
     tmp = directory / "results.json.tmp"
     tmp.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
     tmp.replace(directory / "results.json")
-
-
-_INT = {"seed", "steps", "failures", "saturated_steps", "cert_samples", "cert_passed"}
-_BOOL = {"converged"}
-_STR = {"scenario", "backend", "profile", "status", "message", "worst_margin_task", "baseline"}
-
-
-def _typed(column: str, value: Any) -> Any:
-    """A CSV string back to its type (values that are already typed pass through)."""
-    if not isinstance(value, str):
-        return value
-    if column in _STR:
-        return value
-    if column in _BOOL:
-        return value == "True"
-    if value == "":
-        return None
-    if column in _INT:
-        return int(value)
-    return float(value)
 
 
 class _Sampler:
@@ -179,9 +151,9 @@ def _row(
     result = run.result()
     metrics = result.metrics()
     steps = result.steps
-    times = result.step_time[warmup:] if steps > warmup else result.step_time
     solved = np.array([s is Status.SOLVED for s in result.status], dtype=bool)
-    solved_times = times[solved[warmup:]] if steps > warmup else times[solved]
+    skip = warmup if steps > warmup else 0
+    solved_times = result.step_time[skip:][solved[skip:]]
     errors = list(metrics.final_errors.values()) + [math.nan, math.nan]
     worst_task, worst = "", math.nan
     if metrics.margins:
@@ -296,7 +268,7 @@ def run_bench(
         raise TpqpError(f"cannot write to the output directory {str(out)!r}: {exc}") from None
     threads = pin_blas_threads(1, backends=backends)
     env = environment()
-    existing = {_key(row): row for row in read_rows(out)}
+    existing = _existing_rows(out)
     plan = bench_plan(scenarios, backends, profile, seeds)
     todo = []
     for scenario, seed, pairs in plan:
@@ -357,11 +329,11 @@ def run_bench(
         # group are re-based only if they were run again
         group = {**{k2: v for k2, v in existing.items() if k2[0] == scenario and k2[3] == seed},
                  **new_rows}  # fmt: skip
-        medians = {}
-        for key, row in group.items():
-            median = _typed("warm_median_s", row["warm_median_s"])
-            if row["status"] == "completed" and median is not None and math.isfinite(median):
-                medians[key[1]] = median
+        medians = {
+            key[1]: row["warm_median_s"]
+            for key, row in group.items()
+            if row["status"] == "completed" and math.isfinite(row["warm_median_s"])
+        }
         baseline = next((b for b in BASELINES if b in medians), None)
         if baseline is None and medians:
             baseline = min(medians, key=medians.__getitem__)
@@ -372,7 +344,4 @@ def run_bench(
                 row["baseline"] = baseline
         existing.update(new_rows)
         write_rows(out, list(existing.values()), env, threads)
-    if not todo and not (out / "results.json").exists() and existing:
-        write_rows(out, list(existing.values()), env, threads)
-    return [{c: _typed(c, row.get(c, "")) for c in RESULT_COLUMNS} for row in
-            sorted(existing.values(), key=_key)]  # fmt: skip
+    return sorted(existing.values(), key=_key)

@@ -302,12 +302,6 @@ def _manipulability(tasks: Any, variant: str) -> Any:
     )  # fmt: skip
 
 
-def _reference_configuration(
-    robot: Any, eta: NDArray[np.float64], q: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    return np.asarray(robot.to_configuration(eta, q), dtype=float)
-
-
 # --- the catalogue ---------------------------------------------------------------------
 
 
@@ -325,7 +319,7 @@ def _reach(variant: str, seed: int) -> Scenario:
     # objective partly active at the goal)
     q_ref = _mid(robot) + rng.uniform(-0.3, 0.3, n_arm)
     eta_ref = np.array([1.2, 0.8, SEAFLOOR_Z + 1.9, 0.0, 0.0, 0.6])
-    reference = _reference_configuration(robot, eta_ref, q_ref)
+    reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     errors, goals = _tool_errors(robot, reference)
     joint_limits, altitude = _safety_tasks(tasks)
@@ -409,7 +403,7 @@ def _navigate_grasp(variant: str, seed: int) -> Scenario:
     standoff = np.array([1.0, 0.5, SEAFLOOR_Z + 2.3])
     q_ref = _mid(robot) + rng.uniform(-0.25, 0.25, n_arm)
     eta_ref = np.r_[standoff + rng.uniform(-0.2, 0.2, 3) * [1, 1, 0], 0.0, 0.0, 0.3]
-    reference = _reference_configuration(robot, eta_ref, q_ref)
+    reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     grasp_errors, goals = _tool_errors(robot, reference, after="grasp")
     goals["vehicle position"] = standoff
@@ -468,7 +462,7 @@ def _singular(variant: str, seed: int) -> Scenario:
     q_ref = q0.copy()
     q_ref[1] += 0.6 + float(rng.uniform(-0.1, 0.1))
     q_ref[elbow] += 1.0 + float(rng.uniform(-0.1, 0.1))
-    reference = _reference_configuration(robot, eta0, q_ref)
+    reference = robot.to_configuration(eta0, q_ref)
     robot.set_state(eta0, q0)
     orientation = False
     errors, goals = _tool_errors(robot, reference, orientation=orientation)
@@ -502,7 +496,7 @@ def _joint_limits(variant: str, seed: int) -> Scenario:
     q_ref = q0.copy()
     q_ref[shoulder] = robot.joint_upper[shoulder] + 0.4  # the goal lies beyond the limit
     eta_ref = eta0 + np.r_[0.3, -0.2, 0.0, 0.0, 0.0, 0.1]
-    reference = _reference_configuration(robot, eta_ref, q_ref)
+    reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     errors, goals = _tool_errors(robot, reference)
     joint_limits, altitude = _safety_tasks(tasks)
@@ -548,7 +542,7 @@ def _random(variant: str, seed: int) -> Scenario:
                 break
         configurations.append(q)
     q0, q_ref = configurations
-    reference = _reference_configuration(robot, eta_ref, q_ref)
+    reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     # the 4-joint arm cannot orient the tool without tilting the vehicle,
     # which the attitude prerequisite forbids: its random goals are positions
