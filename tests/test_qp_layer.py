@@ -15,16 +15,16 @@ import time
 
 import numpy as np
 import pytest
-from problems import mixed_stack
 
 import tpqp
 from tpqp import Level, Status
-from tpqp.backends.registry import _module_available
+from tpqp._util import module_available
+from tpqp.problems import mixed_stack
 from tpqp.profiles import Profile
 from tpqp.qp import EXACT_SOLVERS, SOLVER_MODULES, SOLVERS, QPSolver
 from tpqp.qp.quiet import quiet_stdout
 
-INSTALLED = [name for name, facts in SOLVERS.items() if _module_available(facts.module)]
+INSTALLED = [name for name, facts in SOLVERS.items() if module_available(facts.module)]
 #: (solver, native) pairs: the native path where the table names one, and qpsolvers
 PATHS = [(s, True) for s in INSTALLED] + [
     (s, False) for s in INSTALLED if SOLVERS[s].native is not None

@@ -17,9 +17,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import __version__
+from ._util import dist_version
 from .backends import Solver, available_backends, get_spec, missing_backends
-from .demo import demo_hierarchy
 from .exceptions import TpqpError
+from .demo import demo_hierarchy
 from .solution import Status
 
 EXAMPLES = """examples:
@@ -196,23 +197,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 1 if failures and args.strict else 0
 
 
-def _version(module: str) -> str:
-    from importlib import metadata
-
-    dist = {"pinocchio": "pin"}.get(module, module)
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return "?"
-
-
 def cmd_list(args: argparse.Namespace) -> int:
     from .profiles import PROFILES
 
     print("installed backends:")
     for name in available_backends():
         spec = get_spec(name)
-        versions = ", ".join(f"{m} {_version(m)}" for m in spec.requires) or "numpy only"
+        # a module and its distribution share the name, except Pinocchio's
+        dists = ["pin" if m == "pinocchio" else m for m in spec.requires]
+        versions = ", ".join(f"{d} {dist_version(d, '?')}" for d in dists) or "numpy only"
         print(f"  {name:<18} {spec.description} [{versions}]")
     missing = missing_backends()
     if missing:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import check_flag
 from .exceptions import FrozenLevelError, ProblemError
 
 __all__ = [
@@ -115,14 +116,6 @@ def _where(index: tuple[int, ...], field: str) -> str:
     if len(index) == 1:
         return f"row {index[0]} of {field}"
     return f"row {index[0]}, column {index[1]} of {field}"
-
-
-def _flag(value: Any, label: str) -> bool:
-    if not isinstance(value, bool | np.bool_):
-        raise ProblemError(
-            f"{label}: hard must be True or False, got {value!r} ({type(value).__name__})"
-        )
-    return bool(value)
 
 
 def _values_ok(J: NDArray[np.float64], V: NDArray[np.float64]) -> bool:
@@ -214,7 +207,7 @@ class Level:
             return  # float64 arrays of the right shapes, valid values: copied, done
         name = str(name)
         label = _label(name)
-        hard = _flag(hard, label)
+        hard = check_flag(hard, "hard", label, error=ProblemError)
         J_arr = real_array(J, "J", label)
         if J_arr.ndim == 1:
             raise ProblemError(
@@ -532,7 +525,7 @@ def split_levels(
         a, b = bounds[k], bounds[k + 1]
         flag = hard[k]
         if type(flag) is not bool:
-            flag = _flag(flag, _label(str(name), k))
+            flag = check_flag(flag, "hard", _label(str(name), k), error=ProblemError)
         level = new(Level)
         level._fill(J[a:b], xdot[a:b], activation[a:b], lower[a:b], upper[a:b], flag, str(name))
         levels.append(level)

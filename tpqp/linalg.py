@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import check_regularization
 from .exceptions import ProblemError
 
 __all__ = [
@@ -163,22 +164,13 @@ def svd_regularized_pinv(A: ArrayLike, threshold: float, peak: float) -> NDArray
         threshold: singular value below which damping starts, > 0.
         peak: damping ``lambda_max`` at ``sigma = 0``, >= 0.
     """
-    _check_reg(threshold, peak)
+    check_regularization(threshold, peak)
     A = _as_matrix(A, "A")
     U, s, Vt = np.linalg.svd(A, full_matrices=False)
     tol = rank_tolerance(s, A.shape)
     denom = s * s + raised_cosine(s, threshold, peak)
     g = np.divide(s, denom, out=np.zeros_like(s), where=(s > tol) & (denom > 0))
     return _compose(U, g, Vt)
-
-
-def _check_reg(threshold: float, peak: float, eta: float = 0.0) -> None:
-    if not threshold > 0.0 or not np.isfinite(threshold):
-        raise ProblemError(f"reg_threshold must be a finite number > 0, got {threshold!r}")
-    if not peak >= 0.0 or not np.isfinite(peak):
-        raise ProblemError(f"reg_max must be a finite number >= 0, got {peak!r}")
-    if not eta >= 0.0 or not np.isfinite(eta):
-        raise ProblemError(f"eta must be a finite number >= 0, got {eta!r}")
 
 
 def icat_spectral_map(
@@ -251,7 +243,7 @@ def icat_pinv(
     Returns:
         ``X^{#,A,Q}``, shape (n, m).
     """
-    _check_reg(reg_threshold, reg_max, eta)
+    check_regularization(reg_threshold, reg_max, eta)
     X = _as_matrix(X, "X")
     m, n = X.shape
     a = np.ones(m) if activation is None else np.asarray(activation, dtype=float)

@@ -58,12 +58,13 @@ from typing import Any
 
 import numpy as np
 
+from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError
 from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP
 from ..level import Level
 from ..qp import EXACT_SOLVERS, SOLVER_MODULES, QPResult, QPSolver
 from ..solution import Solution, Status
-from .registry import Backend, BackendSpec, _module_available, register_backend
+from .registry import Backend, BackendSpec, register_backend
 
 
 class _Held:
@@ -346,7 +347,7 @@ class HierarchicalQP(Backend):
                     f"known: {', '.join(SOLVER_MODULES)}"
                 )
             module, extra = SOLVER_MODULES[name]
-            if not _module_available(module):
+            if not module_available(module):
                 raise BackendNotFound(
                     f"backend {self.name!r}: QP solver {name!r} is not installed: "
                     f"pip install 'tpqp[{extra}]'"

@@ -33,8 +33,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import lapack
 
+from .._util import check_regularization
 from ..level import Level
-from ..linalg import DAMPED_ZERO_THRESHOLD, _check_reg, icat_spectral_map
+from ..linalg import DAMPED_ZERO_THRESHOLD, icat_spectral_map
 from .registry import BackendSpec, register_backend
 from .tp_ import AnalyticCascade, compiled
 
@@ -90,7 +91,7 @@ class ICAT(AnalyticCascade):
         self.reg_threshold = self.number("reg_threshold", strict=True)
         self.reg_max = self.number("reg_max")
         self.eta = self.number("eta")
-        _check_reg(self.reg_threshold, self.reg_max, self.eta)
+        check_regularization(self.reg_threshold, self.reg_max, self.eta)
         self.check_common()
 
     def _precheck(self, J: np.ndarray, levels: Sequence[Level]) -> tuple[int, str] | None:

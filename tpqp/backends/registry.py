@@ -11,7 +11,6 @@ which keeps ``import tpqp`` light.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -20,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError, SolverFailed, TpqpError
 from ..level import Level, as_hierarchy, validate_hierarchy
 from ..profiles import Profile, get_profile
@@ -167,7 +167,7 @@ class BackendSpec:
     @property
     def available(self) -> bool:
         """All required modules are importable."""
-        return all(_module_available(module) for module in self.requires)
+        return all(module_available(module) for module in self.requires)
 
     def create(self, **options: Any) -> Backend:
         """Instantiate the backend with ``options`` on top of the fixed ones.
@@ -197,15 +197,6 @@ class BackendSpec:
 
 
 _REGISTRY: dict[str, BackendSpec] = {}
-_MODULES: dict[str, bool] = {}
-
-
-def _module_available(module: str) -> bool:
-    if module not in _MODULES:
-        _MODULES[module] = importlib.util.find_spec(module) is not None
-    return _MODULES[module]
-
-
 def register_backend(spec: BackendSpec) -> BackendSpec:
     """Add ``spec`` to the registry (a later spec of the same name replaces it)."""
     _REGISTRY[spec.name] = spec
@@ -234,7 +225,7 @@ def get_spec(name: str) -> BackendSpec:
     if spec is None:
         raise BackendNotFound(f"unknown backend {name!r}; installed backends: {installed}")
     if not spec.available:
-        missing = ", ".join(m for m in spec.requires if not _module_available(m))
+        missing = ", ".join(m for m in spec.requires if not module_available(m))
         raise BackendNotFound(
             f"backend {name!r} needs {missing}, which is not installed: "
             f"pip install 'tpqp[{spec.extra}]'; installed backends: {installed}"

@@ -217,7 +217,7 @@ def run_units(
         TpqpError: see :func:`connect`.
         KeyboardInterrupt: after writing every finished unit (resumable).
     """
-    from .runner import _error_row, merge_unit, save_traces, write_rows
+    from .runner import error_row, merge_unit, save_traces, write_rows
 
     distributed = _import_distributed()
     cluster = None
@@ -247,7 +247,7 @@ def run_units(
             except distributed.KilledWorker as exc:  # the unit kills every worker it runs on
                 message = f"unit failed: every worker that ran it died (KilledWorker: {exc})"
                 rows = {
-                    (scenario, label, plabel, seed): _error_row(
+                    (scenario, label, plabel, seed): error_row(
                         scenario, label, plabel, seed, message
                     )
                     for label, plabel, *_ in wanted

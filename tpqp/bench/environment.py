@@ -63,7 +63,6 @@ key                        value
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import os
 import platform
 import subprocess
@@ -71,6 +70,8 @@ from collections.abc import Iterable
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from .._util import dist_version
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -217,7 +218,8 @@ def unpin_blas_threads() -> None:
         _LIMITER = None
 
 
-def _cpu_model() -> str:
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``, else ``platform.processor()``)."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
             for line in cpuinfo:
@@ -265,13 +267,6 @@ def _git_state() -> tuple[str, str]:
     return commit, dirty
 
 
-def _version(dist: str) -> str:
-    try:
-        return importlib.metadata.version(dist)
-    except importlib.metadata.PackageNotFoundError:
-        return "not installed"
-
-
 def _blas_threads() -> tuple[str, str]:
     pools = _thread_pools()
     if pools is None:
@@ -300,7 +295,7 @@ def environment() -> dict[str, str]:
     blas, counts = _blas_threads()
     out = {
         "utc_date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "cpu_model": _cpu_model(),
+        "cpu_model": cpu_model(),
         "cpu_count": str(os.cpu_count() or "unknown"),
         "machine": platform.machine() or "unknown",
         "platform": platform.platform(),
@@ -309,7 +304,7 @@ def environment() -> dict[str, str]:
         "tpqp_version": __version__,
         "git_commit": commit,
         "git_dirty": dirty,
-        **{f"{dist}_version": _version(dist) for dist in DISTRIBUTIONS},
+        **{f"{dist}_version": dist_version(dist) for dist in DISTRIBUTIONS},
         "blas_threads": blas,
         "blas_num_threads": counts,
         **{variable.lower(): os.environ.get(variable, "unset") for variable in THREAD_VARIABLES},

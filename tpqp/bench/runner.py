@@ -267,7 +267,8 @@ def _row(
     }  # fmt: skip
 
 
-def _error_row(scenario: str, backend: str, profile: str, seed: int, message: str) -> dict:
+def error_row(scenario: str, backend: str, profile: str, seed: int, message: str) -> dict:
+    """The result row of a run that raised ``message`` before producing a result."""
     row: dict[str, Any] = {c: math.nan for c in RESULT_COLUMNS}
     row.update(
         scenario=scenario, backend=backend, profile=profile, seed=seed, steps=0, status="error",
@@ -345,9 +346,9 @@ def host_fields() -> dict[str, str]:
     """``host`` (``socket.gethostname()``) and ``cpu`` (CPU model) of this process."""
     import socket
 
-    from .environment import _cpu_model
+    from .environment import cpu_model
 
-    return {"host": socket.gethostname(), "cpu": _cpu_model()}
+    return {"host": socket.gethostname(), "cpu": cpu_model()}
 
 
 def run_unit(
@@ -407,7 +408,7 @@ def run_unit(
                 hook=sampler, plant=plant, coordination=coordination, **given,
             )  # fmt: skip
         except Exception as exc:  # a backend that cannot even be built is recorded
-            row = _error_row(scenario, label, plabel, seed, f"{type(exc).__name__}: {exc}")
+            row = error_row(scenario, label, plabel, seed, f"{type(exc).__name__}: {exc}")
             new_rows[(scenario, label, plabel, seed)] = {**row, **where, "options": texts[label]}
             continue
         runs.append((label, plabel, backend, run, sampler))
@@ -433,7 +434,7 @@ def run_unit(
     for label, plabel, _, run, sampler in runs:
         key = (scenario, label, plabel, seed)
         if label in errors:
-            row = _error_row(scenario, label, plabel, seed, errors[label])
+            row = error_row(scenario, label, plabel, seed, errors[label])
             new_rows[key] = {**row, **where, "options": texts[label]}
             continue
         new_rows[key] = _row(

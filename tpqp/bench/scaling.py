@@ -75,9 +75,10 @@ from typing import Any
 
 import numpy as np
 
+from .._util import check_count
 from ..exceptions import TpqpError
 from ..level import Level, minimum_velocity_level
-from .timing import _check_count, interleaved, ratios, solved, summarize_all, warm_case
+from .timing import interleaved, ratios, solved, summarize_all, warm_case
 
 __all__ = [
     "DRIFT",
@@ -131,7 +132,7 @@ def rows_per_level(n: int) -> int:
 
 
 def _check_size(value: Any, what: str) -> int:
-    return _check_count(value, what, 1)
+    return check_count(value, what, 1)
 
 
 def _draw(n: int, n_levels: int, seed: int) -> list[dict[str, np.ndarray]]:
@@ -260,8 +261,8 @@ def run_scaling(
     seeds = [int(seed) for seed in seeds]
     if not seeds:
         raise TpqpError("run_scaling: no seeds")
-    repeats = _check_count(repeats, "repeats", 1)
-    warmup = _check_count(warmup, "warmup", 0)
+    repeats = check_count(repeats, "repeats", 1)
+    warmup = check_count(warmup, "warmup", 0)
 
     rows: list[dict[str, Any]] = []
     total = len(groups) * len(seeds)

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_count
 from ..exceptions import TpqpError
 from ..level import Level, validate_hierarchy
 
@@ -92,12 +93,6 @@ class Timings(dict[str, NDArray[np.int64]]):
         self.reasons = dict(reasons)
 
 
-def _check_count(value: int, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise TpqpError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _describe(value: Any) -> str:
     """A short text for a rejected return value (a Solution's status, else its repr)."""
     status = getattr(value, "status", None)
@@ -142,8 +137,8 @@ def interleaved(
     Raises:
         TpqpError: no cases, a case that is not callable, or bad counts.
     """
-    repeats = _check_count(repeats, "repeats", 1)
-    warmup = _check_count(warmup, "warmup", 0)
+    repeats = check_count(repeats, "repeats", 1)
+    warmup = check_count(warmup, "warmup", 0)
     names = list(cases)
     if not names:
         raise TpqpError("interleaved: no cases to time")

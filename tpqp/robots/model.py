@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import readonly
 from .exceptions import FrameNotFound, ModelError, StateError
 
 __all__ = ["RobotModel"]
@@ -33,11 +34,6 @@ __all__ = ["RobotModel"]
 Frame = str | int
 
 _QUATERNION_TOLERANCE = 1e-6
-
-
-def _readonly(array: NDArray[np.float64]) -> NDArray[np.float64]:
-    array.flags.writeable = False
-    return array
 
 
 class RobotModel:
@@ -115,9 +111,9 @@ class RobotModel:
         self.joint_names = tuple(model.names[first_arm_joint:])
         arm_q = slice(self._base_nq, self._base_nq + self.n_arm)
         arm_v = slice(self._base_nv, self._base_nv + self.n_arm)
-        self.joint_lower = _readonly(np.array(model.lowerPositionLimit[arm_q], dtype=float))
-        self.joint_upper = _readonly(np.array(model.upperPositionLimit[arm_q], dtype=float))
-        self.joint_velocity_limit = _readonly(np.array(model.velocityLimit[arm_v], dtype=float))
+        self.joint_lower = readonly(np.array(model.lowerPositionLimit[arm_q], dtype=float))
+        self.joint_upper = readonly(np.array(model.upperPositionLimit[arm_q], dtype=float))
+        self.joint_velocity_limit = readonly(np.array(model.velocityLimit[arm_v], dtype=float))
         self.tool_frame = tool_frame
         self.frame_id(tool_frame)  # validates
 
@@ -173,8 +169,8 @@ class RobotModel:
         if pose is None:
             placement = self.data.oMf[self.frame_id(frame)]
             pose = (
-                _readonly(np.array(placement.rotation)),
-                _readonly(np.array(placement.translation)),
+                readonly(np.array(placement.rotation)),
+                readonly(np.array(placement.translation)),
             )
             self._poses[frame] = pose
         return pose
@@ -202,7 +198,7 @@ class RobotModel:
                 J = np.concatenate((J_pin[:, 6:], J_pin[:, :6]), axis=1)
             else:
                 J = np.array(J_pin)
-            J = _readonly(J)
+            J = readonly(J)
             self._jacobians[frame] = J
         return J
 

@@ -26,8 +26,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import readonly
 from .exceptions import ModelError, StateError
-from .model import RobotModel, _readonly
+from .model import RobotModel
 
 __all__ = ["UVMS", "load_uvms", "UVMS_VARIANTS", "rpy_to_matrix", "matrix_to_rpy"]
 
@@ -147,7 +148,7 @@ class UVMS(RobotModel):
         and ``psi`` in [-pi, pi]), once per state.
         """
         if self._eta is None:
-            self._eta = _readonly(self.from_configuration(self._q)[0])
+            self._eta = readonly(self.from_configuration(self._q)[0])
         return self._eta.copy()
 
     @property

@@ -8,9 +8,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_vector
 from .exceptions import TaskError
 from .geometry import cross
-from .task import Category, EqualityTask, InequalityTask, VelocityTask, _vector
+from .task import Category, EqualityTask, InequalityTask, VelocityTask
 
 __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
 
@@ -236,7 +237,7 @@ class ArmShapeTask(EqualityTask):
     def set_goal(self, preferred: ArrayLike) -> None:
         """Set the preferred joint positions [rad]."""
         size = None if self.joints is None else len(self.joints)
-        self.target = _vector(preferred, "preferred", self._label(), size)
+        self.target = check_vector(preferred, "preferred", self._label(), size, error=TaskError)
         self._bound_model = None
 
     def _bind(self, robot: Any) -> None:

@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_vector
 from .exceptions import TaskError
 from .geometry import skew
-from .task import Category, InequalityTask, _vector
+from .task import Category, InequalityTask
 
 __all__ = ["Obstacle", "BodySphere", "ObstacleAvoidanceTask"]
 
@@ -45,7 +46,7 @@ class BodySphere:
 
 
 def _radius(value: Any, owner: str, what: str) -> float:
-    radius = float(_vector([value], what, owner, 1)[0])
+    radius = float(check_vector([value], what, owner, 1, error=TaskError)[0])
     if radius < 0.0:
         raise TaskError(f"{owner}: {what} must be >= 0, got {value!r}")
     return radius
@@ -94,7 +95,7 @@ class ObstacleAvoidanceTask(InequalityTask):
             center, radius = (
                 (obstacle.center, obstacle.radius) if isinstance(obstacle, Obstacle) else obstacle
             )
-            centers.append(_vector(center, f"obstacle {k} center", owner, 3))
+            centers.append(check_vector(center, f"obstacle {k} center", owner, 3, error=TaskError))
             radii.append(_radius(radius, owner, f"obstacle {k} radius"))
         self.obstacle_centers = np.array(centers)
         self.obstacle_radii = np.array(radii)
@@ -102,7 +103,7 @@ class ObstacleAvoidanceTask(InequalityTask):
         for k, body in enumerate(bodies if bodies is not None else [(None, 0.1)]):
             if not isinstance(body, BodySphere):
                 body = BodySphere(*body)
-            offset = _vector(body.offset, f"body {k} offset", owner, 3)
+            offset = check_vector(body.offset, f"body {k} offset", owner, 3, error=TaskError)
             radius = _radius(body.radius, owner, f"body {k} radius")
             self.bodies.append(BodySphere(body.frame, radius, tuple(offset)))
 

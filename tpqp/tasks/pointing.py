@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_flag, check_vector
 from .exceptions import TaskError
 from .geometry import angle_between, skew
-from .task import Category, InequalityTask, _flag, _vector
+from .task import Category, InequalityTask
 from .vehicle import _check_norm_threshold
 
 __all__ = ["PointingTask", "CameraCenteringTask", "VehicleAlignmentTask"]
@@ -60,18 +61,18 @@ class PointingTask(InequalityTask):
     ) -> None:
         super().__init__(maximum=maximum, band=band, **kwargs)
         _check_norm_threshold(self, maximum, band)
-        axis_arr = _vector(axis, "axis", self._label(), 3)
+        axis_arr = check_vector(axis, "axis", self._label(), 3, error=TaskError)
         norm = float(np.linalg.norm(axis_arr))
         if norm < 1e-12:
             raise TaskError(f"{self._label()}: axis must be non-zero")
         self.axis = axis_arr / norm
         self.frame = frame
-        self.horizontal = _flag(horizontal, "horizontal", self._label())
+        self.horizontal = check_flag(horizontal, "horizontal", self._label(), error=TaskError)
         self.set_target(target)
 
     def set_target(self, target: ArrayLike) -> None:
         """Set the target point, world [m], shape (3,)."""
-        self.target = _vector(target, "target", self._label(), 3)
+        self.target = check_vector(target, "target", self._label(), 3, error=TaskError)
 
     def _frame_name(self, robot: Any) -> str:
         if self.frame is None:

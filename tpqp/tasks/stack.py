@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from .._util import check_flag
 from ..level import Level, split_levels
 from .actions import ActionManager
 from .exceptions import TaskError
-from .task import Task, TaskRows, _flag
+from .task import Task, TaskRows
 
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
 
@@ -47,7 +48,7 @@ class PriorityGroup:
                     "expected a tpqp.tasks.Task"
                 )
         self.name = name if name is not None else " + ".join(task.name for task in self.tasks)
-        self.hard = _flag(hard, "hard", f"priority group {self.name!r}")
+        self.hard = check_flag(hard, "hard", f"priority group {self.name!r}", error=TaskError)
 
     def __iter__(self) -> Iterator[Task]:
         return iter(self.tasks)

@@ -36,6 +36,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_vector
 from .activation import _raised_cosine
 from .exceptions import TaskError
 
@@ -119,15 +120,6 @@ def _ones(m: int) -> NDArray[np.float64]:
     return ones
 
 
-def _flag(value: Any, what: str, owner: str) -> bool:
-    """``value`` as a bool: TaskError unless a bool or a numpy bool (``"no"`` or 1 refused)."""
-    if not isinstance(value, bool | np.bool_):
-        raise TaskError(
-            f"{owner}: {what} must be True or False, got {value!r} ({type(value).__name__})"
-        )
-    return bool(value)
-
-
 def _positive(value: Any, what: str, owner: str, allow_inf: bool = False) -> float:
     try:
         number = float(value)
@@ -137,36 +129,6 @@ def _positive(value: Any, what: str, owner: str, allow_inf: bool = False) -> flo
         bound = "> 0" + ("" if allow_inf else " and finite")
         raise TaskError(f"{owner}: {what} must be {bound}, got {value!r}")
     return number
-
-
-def _vector(value: Any, what: str, owner: str, size: int | None = None) -> NDArray[np.float64]:
-    """``value`` as a finite float vector (of length ``size`` if given), else TaskError."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TaskError(f"{owner}: {what} must be numbers, got {value!r}") from None
-    if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
-        want = f"({size},)" if size is not None else "(m,)"
-        raise TaskError(f"{owner}: {what} must have shape {want}, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        index = int(np.flatnonzero(~np.isfinite(arr))[0])
-        value = float(arr[index])
-        raise TaskError(f"{owner}: {what}[{index}] is {value!r}, expected a finite number")
-    return arr
-
-
-def _rotation(value: Any, what: str, owner: str) -> NDArray[np.float64]:
-    """``value`` as a rotation matrix (3, 3), else TaskError."""
-    rotation = getattr(value, "rotation", value)  # accept a pin.SE3
-    try:
-        R = np.array(rotation, dtype=float)
-    except (TypeError, ValueError):
-        raise TaskError(f"{owner}: {what} must be a 3x3 rotation matrix, got {value!r}") from None
-    if R.shape != (3, 3) or not np.isfinite(R).all():
-        raise TaskError(f"{owner}: {what} must be a finite 3x3 rotation matrix, got {R!r}")
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
-        raise TaskError(f"{owner}: {what} is not a rotation matrix (R^T R != I or det < 0)")
-    return R
 
 
 class Task(abc.ABC):
@@ -558,7 +520,7 @@ class VelocityTask(Task):
         super().__init__(**kwargs)
         rate_arr = np.asarray(rate) if np.ndim(rate) == 0 else None
         if rate_arr is None:
-            rate_arr = _vector(rate, "rate", self._label())
+            rate_arr = check_vector(rate, "rate", self._label(), error=TaskError)
         elif not isinstance(rate, (int, float, np.number)) or not np.isfinite(rate_arr):
             raise TaskError(f"{self._label()}: rate must be a finite number, got {rate!r}")
         rate_arr = rate_arr.astype(float)

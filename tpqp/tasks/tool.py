@@ -7,8 +7,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_flag, check_rotation, check_vector
+from .exceptions import TaskError
 from .geometry import log3, rotation_vector_rate_matrix
-from .task import Category, EqualityTask, _flag, _rotation, _vector
+from .task import Category, EqualityTask
 
 __all__ = ["ToolPositionTask", "ToolOrientationTask"]
 
@@ -41,7 +43,7 @@ class ToolPositionTask(EqualityTask):
 
     def set_goal(self, goal: ArrayLike) -> None:
         """Set the goal position [m], shape (3,)."""
-        self.target = _vector(goal, "goal", self._label(), 3)
+        self.target = check_vector(goal, "goal", self._label(), 3, error=TaskError)
 
     def _bind(self, robot: Any) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
@@ -89,13 +91,15 @@ class ToolOrientationTask(EqualityTask):
     ) -> None:
         super().__init__(**kwargs)
         self.frame = frame
-        self.exact_jacobian = _flag(exact_jacobian, "exact_jacobian", self._label())
+        self.exact_jacobian = check_flag(
+            exact_jacobian, "exact_jacobian", self._label(), error=TaskError
+        )
         self.target = np.zeros(3)
         self.set_goal(goal)
 
     def set_goal(self, goal: Any) -> None:
         """Set the goal rotation ``wRg``, shape (3, 3)."""
-        self.goal = _rotation(goal, "goal", self._label())
+        self.goal = check_rotation(goal, "goal", self._label(), error=TaskError)
 
     def _bind(self, robot: Any) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)

@@ -15,17 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._util import check_flag, check_rotation, check_vector
 from .exceptions import TaskError
 from .geometry import angle_between, log3, rotation_vector_rate_matrix, skew
-from .task import (
-    Category,
-    EqualityTask,
-    InequalityTask,
-    VelocityTask,
-    _flag,
-    _rotation,
-    _vector,
-)
+from .task import Category, EqualityTask, InequalityTask, VelocityTask
 
 __all__ = [
     "VehiclePositionTask",
@@ -80,7 +73,7 @@ class VehiclePositionTask(_VehicleTask, EqualityTask):
 
     def set_goal(self, goal: ArrayLike) -> None:
         """Set the goal position [m], shape (3,)."""
-        self.target = _vector(goal, "goal", self._label(), 3)
+        self.target = check_vector(goal, "goal", self._label(), 3, error=TaskError)
 
     def _bind(self, robot: Any) -> None:
         self._bind_vehicle(robot)
@@ -107,17 +100,19 @@ class VehicleOrientationTask(_VehicleTask, EqualityTask):
 
     def __init__(self, goal: Any, *, exact_jacobian: bool = True, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.exact_jacobian = _flag(exact_jacobian, "exact_jacobian", self._label())
+        self.exact_jacobian = check_flag(
+            exact_jacobian, "exact_jacobian", self._label(), error=TaskError
+        )
         self.target = np.zeros(3)
         self.set_goal(goal)
 
     def set_goal(self, goal: Any) -> None:
         """Set the goal attitude: rotation matrix (3, 3) or ``[phi, theta, psi]`` [rad]."""
         if np.ndim(getattr(goal, "rotation", goal)) == 1:
-            rpy = _vector(goal, "goal (roll, pitch, yaw)", self._label(), 3)
+            rpy = check_vector(goal, "goal (roll, pitch, yaw)", self._label(), 3, error=TaskError)
             self.goal = _rpy_matrix(*rpy)
         else:
-            self.goal = _rotation(goal, "goal", self._label())
+            self.goal = check_rotation(goal, "goal", self._label(), error=TaskError)
 
     def _bind(self, robot: Any) -> None:
         self._bind_vehicle(robot)
@@ -155,7 +150,8 @@ class VehicleHeadingTask(_VehicleTask, EqualityTask):
 
     def set_goal(self, heading: float) -> None:
         """Set the goal yaw [rad]."""
-        self.heading = float(_vector([heading], "heading", self._label(), 1)[0])
+        heading_arr = check_vector([heading], "heading", self._label(), 1, error=TaskError)
+        self.heading = float(heading_arr[0])
 
     def _bind(self, robot: Any) -> None:
         self._bind_vehicle(robot)
@@ -244,8 +240,12 @@ class AltitudeTask(_VehicleTask, InequalityTask):
         **kwargs: Any,
     ) -> None:
         super().__init__(minimum=minimum, band=band, **kwargs)
-        self.seafloor_point = _vector(seafloor_point, "seafloor_point", self._label(), 3)
-        normal = _vector(seafloor_normal, "seafloor_normal", self._label(), 3)
+        self.seafloor_point = check_vector(
+            seafloor_point, "seafloor_point", self._label(), 3, error=TaskError
+        )
+        normal = check_vector(
+            seafloor_normal, "seafloor_normal", self._label(), 3, error=TaskError
+        )
         norm = float(np.linalg.norm(normal))
         if norm < 1e-12:
             raise TaskError(f"{self._label()}: seafloor_normal must be non-zero")
