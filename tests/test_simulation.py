@@ -124,6 +124,23 @@ def test_record_is_consistent_with_independent_quantities(runs):
     assert np.allclose(np.linalg.norm(result.configuration[:, 3:7], axis=1), 1.0, atol=1e-12)
 
 
+def test_orientation_errors_are_the_rotation_angle_of_an_independent_axis_angle(runs):
+    from scipy.spatial.transform import Rotation
+
+    result = runs[("uvms-reach", "icat")]
+    goal = sim.make_scenario("uvms-reach").goals["tool rotation"]
+    # the recorded tool orientation error is the angle of goal^T R (scipy's axis-angle)
+    angles = Rotation.from_matrix(np.einsum("ji,kjl->kil", goal, result.tool_rotation))
+    assert np.allclose(result.errors["tool orientation"], angles.magnitude(), atol=1e-9)
+    assert result.errors["tool orientation"][0] > 0.1  # a start away from the goal
+    # trajectory_distance: the angle between the two final tool orientations
+    other = runs[("uvms-reach", FASTEST_HQP)]
+    Ra, Rb = result.tool_rotation[-1], other.tool_rotation[-1]
+    expected = Rotation.from_matrix(Ra.T @ Rb).magnitude()
+    got = sim.trajectory_distance(result, other)["final_tool_orientation"]
+    assert got == pytest.approx(expected, abs=1e-9)
+
+
 def test_metrics_match_a_hand_computation(runs):
     result = runs[("uvms-navigate-grasp", "icat")]
     metrics = result.metrics()

@@ -13,18 +13,18 @@ Needs the ``robot`` extra (Pinocchio). Typical use::
 
 from __future__ import annotations
 
+from .comparison import Comparison, compare
 from .coordination import arm_levels
 from .metrics import (
     METRIC_COLUMNS,
-    Comparison,
     PlantMetrics,
     RunMetrics,
-    compare,
     plant_metrics,
     run_metrics,
     trajectory_distance,
 )
 from .plant import PLANTS, IdealPlant, Plant, VehicleLagPlant, make_plant
+from .result import SimulationResult
 from .scenarios import (
     ActionSwitch,
     ErrorMeasure,
@@ -35,7 +35,7 @@ from .scenarios import (
     make_scenario,
     scenario_names,
 )
-from .simulation import ON_FAILURE, Run, SimulationResult, simulate, velocity_limits
+from .simulation import ON_FAILURE, Run, simulate, velocity_limits
 
 __all__ = [
     "METRIC_COLUMNS",

@@ -60,6 +60,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import tasks
+from .._util import module_available
 from ..exceptions import TpqpError
 
 __all__ = [
@@ -208,10 +210,12 @@ def _tool_position_error(goal: NDArray[np.float64]) -> Callable[[Any], float]:
 
 
 def _tool_orientation_error(goal: NDArray[np.float64]) -> Callable[[Any], float]:
+    import pinocchio as pin  # the robot extra: only a scenario's robot calls this
+
     def error(robot: Any) -> float:
+        """The angle of the rotation from the goal to the tool orientation [rad]."""
         R = robot.frame_pose(robot.tool_frame)[0]
-        cos = 0.5 * (float(np.trace(goal.T @ R)) - 1.0)
-        return float(math.acos(min(1.0, max(-1.0, cos))))
+        return float(np.linalg.norm(pin.log3(goal.T @ R)))
 
     return error
 
@@ -256,7 +260,7 @@ def _tool_errors(
 
 
 def _uvms(variant: str) -> Any:
-    from ..robots import load_uvms
+    from ..robots import load_uvms  # Pinocchio: the catalogue is listed without it
 
     return load_uvms(variant)
 
@@ -272,7 +276,7 @@ def _safe_joints(robot: Any, rng: np.random.Generator, margin: float) -> NDArray
     return rng.uniform(lower, upper)
 
 
-def _safety_tasks(tasks: Any) -> tuple[Any, Any]:
+def _safety_tasks() -> tuple[Any, Any]:
     joint_limits = tasks.JointLimitsTask(band=JOINT_BAND, gain=1.0, name="joint limits")
     altitude = tasks.AltitudeTask(
         [0.0, 0.0, SEAFLOOR_Z], minimum=MIN_ALTITUDE, band=ALTITUDE_BAND, gain=1.0,
@@ -281,13 +285,13 @@ def _safety_tasks(tasks: Any) -> tuple[Any, Any]:
     return joint_limits, altitude
 
 
-def _attitude(tasks: Any) -> Any:
+def _attitude() -> Any:
     return tasks.HorizontalAttitudeTask(
         maximum=MAX_TILT, band=TILT_BAND, gain=1.0, max_rate=0.2, name="horizontal attitude"
     )
 
 
-def _tool_tasks(tasks: Any, goals: dict[str, NDArray[np.float64]], orientation: bool = True):
+def _tool_tasks(goals: dict[str, NDArray[np.float64]], orientation: bool = True):
     out = [
         tasks.ToolPositionTask(
             goals["tool position"], gain=1.0, max_rate=0.2, name="tool position"
@@ -302,7 +306,7 @@ def _tool_tasks(tasks: Any, goals: dict[str, NDArray[np.float64]], orientation: 
     return out
 
 
-def _manipulability(tasks: Any, variant: str) -> Any:
+def _manipulability(variant: str) -> Any:
     # mu is the product of the 6 (or 4) singular values of the arm's tool
     # Jacobian: small numbers; these thresholds sit well below the values of
     # comfortable configurations and above the stretched ones.
@@ -317,8 +321,6 @@ def _manipulability(tasks: Any, variant: str) -> Any:
 
 
 def _reach(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     n_arm = robot.n_arm
@@ -333,9 +335,9 @@ def _reach(variant: str, seed: int) -> Scenario:
     reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     errors, goals = _tool_errors(robot, reference)
-    joint_limits, altitude = _safety_tasks(tasks)
-    attitude = _attitude(tasks)
-    tool = _tool_tasks(tasks, goals)
+    joint_limits, altitude = _safety_tasks()
+    attitude = _attitude()
+    tool = _tool_tasks(goals)
     alignment = tasks.VehicleAlignmentTask(
         goals["tool position"], maximum=0.2, band=0.1, gain=0.5, max_rate=0.2,
         name="vehicle alignment",
@@ -346,7 +348,7 @@ def _reach(variant: str, seed: int) -> Scenario:
             [joint_limits],
             [altitude],
             [attitude],
-            [_manipulability(tasks, variant)],
+            [_manipulability(variant)],
             tool,
             [alignment],
             [shape],
@@ -363,8 +365,6 @@ def _reach(variant: str, seed: int) -> Scenario:
 
 
 def _navigate(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     q0 = _mid(robot)
@@ -372,12 +372,12 @@ def _navigate(variant: str, seed: int) -> Scenario:
     waypoint = np.array([4.0, -2.5, -22.2]) + rng.uniform(-0.3, 0.3, 3)
     heading = 0.8 + float(rng.uniform(-0.2, 0.2))
     robot.set_state(eta0, q0)
-    joint_limits, altitude = _safety_tasks(tasks)
+    joint_limits, altitude = _safety_tasks()
     stack = tasks.PriorityStack(
         [
             [joint_limits],
             [altitude],
-            [_attitude(tasks)],
+            [_attitude()],
             [tasks.ArmFixedTask(name="arm fixed")],
             [
                 tasks.VehiclePositionTask(
@@ -403,8 +403,6 @@ def _navigate(variant: str, seed: int) -> Scenario:
 
 
 def _navigate_grasp(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     n_arm = robot.n_arm
@@ -418,10 +416,10 @@ def _navigate_grasp(variant: str, seed: int) -> Scenario:
     robot.set_state(eta0, q0)
     grasp_errors, goals = _tool_errors(robot, reference, after="grasp")
     goals["vehicle position"] = standoff
-    joint_limits, altitude = _safety_tasks(tasks)
-    attitude = _attitude(tasks)
+    joint_limits, altitude = _safety_tasks()
+    attitude = _attitude()
     arm_fixed = tasks.ArmFixedTask(name="arm fixed")
-    tool = _tool_tasks(tasks, goals)
+    tool = _tool_tasks(goals)
     vehicle = tasks.VehiclePositionTask(standoff, gain=0.5, max_rate=0.5, name="vehicle position")
     heading = tasks.VehicleHeadingTask(0.3, gain=0.5, max_rate=0.3, name="vehicle heading")
     alignment = tasks.VehicleAlignmentTask(
@@ -457,8 +455,6 @@ def _navigate_grasp(variant: str, seed: int) -> Scenario:
 
 
 def _singular(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     q0 = np.zeros(robot.n_arm)
@@ -477,13 +473,13 @@ def _singular(variant: str, seed: int) -> Scenario:
     robot.set_state(eta0, q0)
     orientation = False
     errors, goals = _tool_errors(robot, reference, orientation=orientation)
-    joint_limits, altitude = _safety_tasks(tasks)
+    joint_limits, altitude = _safety_tasks()
     stack = tasks.PriorityStack(
         [
             [tasks.VehicleMotionTask(category="constraint", name="vehicle held")],
             [joint_limits],
-            [_manipulability(tasks, variant)],
-            _tool_tasks(tasks, goals, orientation),
+            [_manipulability(variant)],
+            _tool_tasks(goals, orientation),
             [tasks.MinimumVelocityTask(name="minimum velocity")],
         ],
         robot=robot,
@@ -496,8 +492,6 @@ def _singular(variant: str, seed: int) -> Scenario:
 
 
 def _joint_limits(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     shoulder = 1
@@ -510,13 +504,13 @@ def _joint_limits(variant: str, seed: int) -> Scenario:
     reference = robot.to_configuration(eta_ref, q_ref)
     robot.set_state(eta0, q0)
     errors, goals = _tool_errors(robot, reference)
-    joint_limits, altitude = _safety_tasks(tasks)
+    joint_limits, altitude = _safety_tasks()
     stack = tasks.PriorityStack(
         [
             [joint_limits],
             [altitude],
-            [_attitude(tasks)],
-            _tool_tasks(tasks, goals),
+            [_attitude()],
+            _tool_tasks(goals),
             [tasks.MinimumVelocityTask(name="minimum velocity")],
         ],
         robot=robot,
@@ -530,12 +524,10 @@ def _joint_limits(variant: str, seed: int) -> Scenario:
 
 
 def _random(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-
     robot = _uvms(variant)
     rng = np.random.default_rng(seed)
     margin = JOINT_BAND + 0.15
-    manipulability = _manipulability(tasks, variant)
+    manipulability = _manipulability(variant)
     manipulability.bind(robot)
     eta0 = np.r_[rng.uniform(-1, 1, 2), rng.uniform(-22.0, -21.0), rng.uniform(-0.04, 0.04, 2),
                  rng.uniform(-math.pi, math.pi)]  # fmt: skip
@@ -559,14 +551,14 @@ def _random(variant: str, seed: int) -> Scenario:
     # which the attitude prerequisite forbids: its random goals are positions
     orientation = variant == "uvms7"
     errors, goals = _tool_errors(robot, reference, orientation=orientation)
-    joint_limits, altitude = _safety_tasks(tasks)
+    joint_limits, altitude = _safety_tasks()
     stack = tasks.PriorityStack(
         [
             [joint_limits],
             [altitude],
-            [_attitude(tasks)],
+            [_attitude()],
             [manipulability],
-            _tool_tasks(tasks, goals, orientation),
+            _tool_tasks(goals, orientation),
             [tasks.ArmShapeTask(_mid(robot), gain=0.2, max_rate=0.2, name="arm shape")],
             [tasks.MinimumVelocityTask(name="minimum velocity")],
         ],
@@ -581,8 +573,7 @@ def _random(variant: str, seed: int) -> Scenario:
 
 
 def _arm_reach(variant: str, seed: int) -> Scenario:
-    from .. import tasks
-    from ..robots import load_example_robot
+    from ..robots import load_example_robot  # Pinocchio and example-robot-data
 
     robot = load_example_robot(variant)
     rng = np.random.default_rng(seed)
@@ -593,7 +584,7 @@ def _arm_reach(variant: str, seed: int) -> Scenario:
     stack = tasks.PriorityStack(
         [
             [tasks.JointLimitsTask(band=JOINT_BAND, name="joint limits")],
-            _tool_tasks(tasks, goals),
+            _tool_tasks(goals),
             [tasks.MinimumVelocityTask(name="minimum velocity")],
         ],
         robot=robot,
@@ -651,15 +642,9 @@ def scenario_names() -> list[str]:
     return list(_CATALOGUE)
 
 
-def _installed(module: str) -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec(module) is not None
-
-
 def available_scenarios() -> list[str]:
     """The scenarios whose robot can be loaded here (Pinocchio; example-robot-data)."""
-    return [name for name, (_, _, needs) in _CATALOGUE.items() if _installed(needs)]
+    return [name for name, (_, _, needs) in _CATALOGUE.items() if module_available(needs)]
 
 
 def make_scenario(name: str, seed: int = 0) -> Scenario:
@@ -673,7 +658,7 @@ def make_scenario(name: str, seed: int = 0) -> Scenario:
         known = ", ".join(_CATALOGUE)
         raise ScenarioNotFound(f"unknown scenario {name!r}; known scenarios: {known}")
     builder, variant, needs = _CATALOGUE[name]
-    if not _installed(needs):
+    if not module_available(needs):
         extra = "example-robots" if needs == "example_robot_data" else "robot"
         raise ScenarioNotFound(
             f"scenario {name!r} needs {needs}, which is not installed: pip install 'tpqp[{extra}]'"
@@ -702,5 +687,5 @@ def describe_scenarios() -> list[tuple[str, str, bool]]:
         text = docs[kind] if needs == "pinocchio" else f"fixed-base {variant}, random pose goal"
 
         arm = {"uvms7": "7-joint arm", "uvms4": "4-joint arm"}.get(variant, variant)
-        out.append((name, f"{text} ({arm})", _installed(needs)))
+        out.append((name, f"{text} ({arm})", module_available(needs)))
     return out
