@@ -1,6 +1,6 @@
 """Soak test: thousands of fuzzed stacks per backend, every answer classified.
 
-The stacks are ``tests/problems.fuzz_case(kind, n, seed)`` (the one generator
+The stacks are ``tpqp.problems.fuzz_case(kind, n, seed)`` (the one generator
 the fuzz tests use too): random, degenerate (rank-deficient levels, repeated
 rows, zero rows with non-zero targets, zero and fractional activations),
 conflicting (more rows than variables, contradictory targets across levels,
@@ -83,7 +83,6 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-TESTS = Path(__file__).resolve().parent.parent / "tests"
 #: a better point confirms a wrong answer only if it is no worse on every higher
 #: level (and every hard level) than the answer by more than this
 ROUND_OFF = 1e-9
@@ -108,9 +107,7 @@ CLASSES = (
 
 
 def _problems() -> Any:
-    if str(TESTS) not in sys.path:
-        sys.path.insert(0, str(TESTS))
-    import problems
+    from tpqp import problems
 
     return problems
 

@@ -85,7 +85,7 @@ def test_weighted_osqp_solves_feasible_mixed_stacks():
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from problems import mixed_stack
+    from tpqp.problems import mixed_stack
 
     if "weighted-osqp" not in WEIGHTED:
         pytest.skip("osqp not installed")

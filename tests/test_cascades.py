@@ -2,16 +2,16 @@
 
 import numpy as np
 import pytest
-from problems import (
+
+import tpqp
+from tpqp import Level
+from tpqp.problems import (
     activated_stack,
     degenerate_stack,
     equality_stack,
     lexicographic_least_squares,
     random_matrix,
 )
-
-import tpqp
-from tpqp import Level
 
 
 def reference_icat(levels, reg_threshold=0.01, reg_max=0.01, eta=1.0):

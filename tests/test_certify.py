@@ -12,10 +12,10 @@ import sys
 
 import numpy as np
 import pytest
-from problems import degenerate_stack, equality_stack, random_matrix
 
 import tpqp
 from tpqp import BackendNotFound, Level, ProblemError
+from tpqp.problems import degenerate_stack, equality_stack, random_matrix
 
 certify_module = importlib.import_module("tpqp.certify")
 certify = certify_module.certify

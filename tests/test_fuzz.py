@@ -34,9 +34,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from problems import FUZZ_KINDS, FuzzCase, fuzz_case, level_scaled, row_normalized
 
 import tpqp
+from tpqp.problems import FUZZ_KINDS, FuzzCase, fuzz_case, level_scaled, row_normalized
 from tpqp.profiles import get_profile
 
 TOL = get_profile("default").certify_tol
@@ -146,7 +146,7 @@ def test_fuzz_case_is_reproducible(kind: str) -> None:
 
 def test_level_scaled_keeps_the_lexicographic_optimum() -> None:
     """Scaling a level by one number leaves the optimum: the reference on an equality stack."""
-    from problems import lexicographic_least_squares
+    from tpqp.problems import lexicographic_least_squares
 
     for seed in range(20):
         case = fuzz_case("conflicting", 6, seed)

@@ -9,16 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from problems import (
+
+import tpqp
+from tpqp import Level, SolverFailed, Status
+from tpqp.backends.hqp_ import SOLVER_MODULES
+from tpqp.problems import (
     degenerate_stack,
     equality_stack,
     lexicographic_least_squares,
     mixed_stack,
 )
-
-import tpqp
-from tpqp import Level, SolverFailed, Status
-from tpqp.backends.hqp_ import SOLVER_MODULES
 from tpqp.profiles import Profile, get_profile, solver_settings
 from tpqp.qp import qp_solvers
 
@@ -381,7 +381,7 @@ def test_regularization_bias_does_not_fix_the_wrong_face(backend):
     """The ``epsilon ||z||^2`` bias (1.8e-7 here) once made a satisfied row of level 0
     look violated: fixed there, level 2 ended 2.1e-2 worse than its optimum. The
     reference is the certificate's independent conic solve, in level-scaled units."""
-    from problems import fuzz_case, level_scaled
+    from tpqp.problems import fuzz_case, level_scaled
 
     if backend.removeprefix("hqp-") not in tpqp.qp.qp_solvers():
         pytest.skip(f"{backend} is not installed")

@@ -32,11 +32,11 @@ import sys
 
 import numpy as np
 import pytest
-from problems import degenerate_stack, mixed_stack, random_matrix
 
 import tpqp
 from tpqp import Level
 from tpqp.backends.tp_ import pack
+from tpqp.problems import degenerate_stack, mixed_stack, random_matrix
 
 #: (backend, options, smallest positive activation compared, round-off sensitive);
 #: see the module docstring.

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from problems import mixed_stack
 
 import tpqp
 from tpqp import Level, ProblemError, Status
 from tpqp.backends import hqp_
 from tpqp.backends.hqp_ import SOLVER_MODULES, HierarchicalQP, build_level_qp, select_rows
 from tpqp.kernels.levelqp import POLISH_ACTIVE_SET, POLISH_EXACT, POLISH_OK, LevelQP, polish_qp
+from tpqp.problems import mixed_stack, stack_of_tasks
 from tpqp.profiles import get_profile
 from tpqp.qp import QPResult
 
@@ -207,22 +207,6 @@ def test_level_qp_is_inspectable_and_solvable_by_qpsolvers():
     Ji = rows.J[~eq]
     Jy = Ji @ ydot
     np.testing.assert_allclose(w, Jy - np.clip(Jy, rows.lo[~eq], rows.hi[~eq]), atol=1e-9)
-
-
-def stack_of_tasks(seed: int = 0) -> list[Level]:
-    """30 variables: a box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows.
-
-    The equality rows conflict with the box: level 1 ends on a vertex region
-    of the box, and the lower levels live on what is left.
-    """
-    rng = np.random.default_rng(seed)
-    n = 30
-    c = rng.uniform(-1, 1, n)
-    levels = [Level(np.eye(n), lower=c - 0.01, upper=c + 0.01, name="box")]
-    for k, m in enumerate((3, 3, 6, 6)):
-        J = rng.standard_normal((m, n))
-        levels.append(Level(J, J @ c + rng.uniform(-5, 5, m), name=f"eq{k}"))
-    return levels
 
 
 @pytest.mark.parametrize("solver", INSTALLED)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from problems import random_matrix
 
 from tpqp import ProblemError
 from tpqp.linalg import (
@@ -13,6 +12,7 @@ from tpqp.linalg import (
     raised_cosine,
     svd_regularized_pinv,
 )
+from tpqp.problems import random_matrix
 
 
 def penrose(A, P):

@@ -20,7 +20,7 @@ from . import __version__
 from ._util import dist_version
 from .backends import Solver, available_backends, get_spec, missing_backends
 from .exceptions import TpqpError
-from .demo import demo_hierarchy
+from .problems import demo_hierarchy
 from .solution import Status
 
 EXAMPLES = """examples:

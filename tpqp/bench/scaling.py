@@ -2,7 +2,7 @@
 
 The stacks
 ----------
-:func:`random_stack` draws ``n_levels`` task levels of
+:func:`random_stack` (:mod:`tpqp.problems`) draws ``n_levels`` task levels of
 :func:`rows_per_level` rows each (``round(0.4 n)``, at least 1: about
 ``2 n`` rows over 5 levels, so lower levels conflict with higher ones, as in
 a real stack), closed by the minimum-velocity level ``J = I, xdot = 0``.
@@ -10,7 +10,7 @@ Each row is, with probability 1/2:
 
 - an *equality* row: ``J ydot = xdot``, ``xdot`` uniform in [-0.5, 0.5],
   activation 1 (an action-defining task);
-- an *inequality* row, a velocity damper as in :mod:`tpqp.demo`:
+- an *inequality* row, a velocity damper as in :func:`tpqp.problems.demo_hierarchy`:
   ``J ydot >= l`` (``upper = +inf``), ``l`` uniform in [0.05, 0.3] and the
   analytic backends' reference rate ``xdot = l``, activation uniform in
   [0.05, 1) (a safety task in its transition band).
@@ -73,11 +73,9 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
 from .._util import check_count
 from ..exceptions import TpqpError
-from ..level import Level, minimum_velocity_level
+from ..problems import DRIFT, ROWS_PER_VARIABLE, random_stack, rows_per_level, stack_sequence
 from .timing import interleaved, ratios, solved, summarize_all, warm_case
 
 __all__ = [
@@ -120,86 +118,6 @@ VARIABLES_SWEEP_LEVELS = 5
 LEVELS: tuple[int, ...] = tuple(range(1, 11))
 #: variables of the levels sweep
 LEVELS_SWEEP_N = 13
-#: rows per task level, per variable
-ROWS_PER_VARIABLE = 0.4
-#: drift per step of a sequence (of ``J`` and of the bounds)
-DRIFT = 0.01
-
-
-def rows_per_level(n: int) -> int:
-    """Rows of each task level of an ``n``-variable stack: ``max(1, round(0.4 n))``."""
-    return max(1, round(ROWS_PER_VARIABLE * n))
-
-
-def _check_size(value: Any, what: str) -> int:
-    return check_count(value, what, 1)
-
-
-def _draw(n: int, n_levels: int, seed: int) -> list[dict[str, np.ndarray]]:
-    """The arrays of each task level and their drift, level after level."""
-    rng = np.random.default_rng(seed)
-    m = rows_per_level(n)
-    out = []
-    for _ in range(n_levels):
-        inequality = rng.random(m) < 0.5
-        out.append(
-            {
-                "J": rng.standard_normal((m, n)),
-                "inequality": inequality,
-                "rate": np.where(inequality, rng.uniform(0.05, 0.3, m), rng.uniform(-0.5, 0.5, m)),
-                "activation": np.where(inequality, rng.uniform(0.05, 1.0, m), 1.0),
-                "dJ": rng.standard_normal((m, n)),
-                "d": rng.uniform(-1.0, 1.0, m),
-            }
-        )
-    return out
-
-
-def _levels(drawn: list[dict[str, np.ndarray]], n: int, step: int) -> list[Level]:
-    s = DRIFT * step
-    out = []
-    for k, level in enumerate(drawn):
-        rate = level["rate"] + s * level["d"]
-        upper = np.where(level["inequality"], np.inf, rate)
-        out.append(
-            Level(
-                level["J"] + s * level["dJ"],
-                rate,
-                activation=level["activation"],
-                lower=rate,
-                upper=upper,
-                name=f"mixed{k}",
-            )
-        )
-    out.append(minimum_velocity_level(n))
-    return out
-
-
-def random_stack(n: int, n_levels: int, seed: int = 0, step: int = 0) -> list[Level]:
-    """Step ``step`` of the seeded random stack (module docstring).
-
-    Args:
-        n: number of variables, ``>= 1``.
-        n_levels: task levels, ``>= 1``; the minimum-velocity level is appended.
-        seed: seed of ``numpy.random.default_rng``.
-        step: step of the slow drift (0: the stack as drawn).
-
-    Returns:
-        ``n_levels + 1`` levels of ``n`` variables: ``n_levels`` task levels of
-        :func:`rows_per_level` rows, then the minimum-velocity level.
-    """
-    n = _check_size(n, "n")
-    n_levels = _check_size(n_levels, "n_levels")
-    return _levels(_draw(n, n_levels, seed), n, step)
-
-
-def stack_sequence(n: int, n_levels: int, seed: int, steps: int) -> list[list[Level]]:
-    """Steps ``0 .. steps - 1`` of :func:`random_stack` (drawn once)."""
-    n = _check_size(n, "n")
-    n_levels = _check_size(n_levels, "n_levels")
-    steps = _check_size(steps, "steps")
-    drawn = _draw(n, n_levels, seed)
-    return [_levels(drawn, n, t) for t in range(steps)]
 
 
 def run_scaling(
@@ -256,8 +174,8 @@ def run_scaling(
             f"run_scaling: baseline {baseline!r} is not among the backends: {', '.join(backends)}"
         )
     options = options or {}
-    groups = [("variables", _check_size(n, "n"), VARIABLES_SWEEP_LEVELS) for n in variables]
-    groups += [("levels", LEVELS_SWEEP_N, _check_size(L, "n_levels")) for L in levels]
+    groups = [("variables", check_count(n, "n", 1), VARIABLES_SWEEP_LEVELS) for n in variables]
+    groups += [("levels", LEVELS_SWEEP_N, check_count(L, "n_levels", 1)) for L in levels]
     seeds = [int(seed) for seed in seeds]
     if not seeds:
         raise TpqpError("run_scaling: no seeds")
