@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
-from problems import activated_stack
 
 import tpqp
 from tpqp import BackendNotFound, ProblemError, SolverFailed, Status
-from tpqp.backends.registry import _REGISTRY
 from tpqp.cli import main
+from tpqp.problems import activated_stack
 
 
 def test_analytic_backends_are_available():
@@ -43,7 +42,8 @@ def fake_backends():
     )
     tpqp.register_backend(tpqp.BackendSpec("test-nan", NaNBackend, "returns NaN"))
     yield
-    del _REGISTRY["test-missing"], _REGISTRY["test-nan"]
+    tpqp.unregister_backend("test-missing")
+    tpqp.unregister_backend("test-nan")
 
 
 def test_missing_backend_names_the_extra(fake_backends):
@@ -225,7 +225,7 @@ def test_huge_finite_answer_is_not_called_non_finite():
             assert solution.status is Status.SOLVED and solution.ok
         assert solution.ydot[0] == 1.5e308
     finally:
-        del _REGISTRY["test-huge"]
+        tpqp.unregister_backend("test-huge")
 
 
 def test_a_backend_option_error_is_a_problem_error():
@@ -242,4 +242,30 @@ def test_a_backend_option_error_is_a_problem_error():
         ):
             tpqp.Solver("test-picky", size=5)
     finally:
-        del _REGISTRY["test-picky"]
+        tpqp.unregister_backend("test-picky")
+
+
+def test_register_and_unregister_a_backend():
+    class Zero(tpqp.Backend):
+        def solve(self, levels, n):
+            return tpqp.Solution(ydot=np.zeros(n), backend=self.name)
+
+    spec = tpqp.BackendSpec("test-zero", Zero, "always zero")
+    assert tpqp.register_backend(spec) is spec
+    try:
+        assert "test-zero" in tpqp.available_backends()
+        solver = tpqp.Solver("test-zero")
+        levels = [tpqp.Level(np.eye(2), [1.0, 2.0])]
+        assert np.array_equal(solver.solve(levels).ydot, np.zeros(2))
+    finally:
+        assert tpqp.unregister_backend("test-zero") is spec
+    assert "test-zero" not in tpqp.available_backends()
+    assert "test-zero" not in tpqp.missing_backends()
+    with pytest.raises(BackendNotFound, match="unknown backend 'test-zero'"):
+        tpqp.Solver("test-zero")
+    # a solver built before keeps working
+    assert np.array_equal(solver.solve(levels).ydot, np.zeros(2))
+    with pytest.raises(BackendNotFound, match=r"unknown backend 'test-zero'; registered: .*icat"):
+        tpqp.unregister_backend("test-zero")
+    with pytest.raises(tpqp.TpqpError, match="register_backend takes a BackendSpec, got str"):
+        tpqp.register_backend("test-zero")

@@ -26,6 +26,7 @@ from .backends import (
     missing_backends,
     register_backend,
     solve,
+    unregister_backend,
 )
 from .certify import Certificate, certify
 from .exceptions import BackendNotFound, ProblemError, SolverFailed, TpqpError
@@ -56,6 +57,7 @@ __all__ = [
     "register_backend",
     "residuals",
     "solve",
+    "unregister_backend",
     "validate_hierarchy",
     "violations",
     "with_minimum_velocity",

@@ -6,6 +6,11 @@ so that callers who only guard against bad values still catch it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # at run time a cycle: solution -> level -> exceptions
+    from .solution import Solution
+
 
 class TpqpError(ValueError):
     """Base class of every tpqp exception."""
@@ -50,10 +55,10 @@ class SolverFailed(TpqpError):
         level: int | None = None,
         solver: str | None = None,
         status: str | None = None,
-        solution: object | None = None,
+        solution: Solution | None = None,
     ) -> None:
         super().__init__(message)
         self.level = level
         self.solver = solver
         self.status = status
-        self.solution = solution
+        self.solution: Solution | None = solution

@@ -15,6 +15,7 @@ from .registry import (
     missing_backends,
     register_backend,
     solve,
+    unregister_backend,
 )
 
 __all__ = [
@@ -26,4 +27,5 @@ __all__ = [
     "missing_backends",
     "register_backend",
     "solve",
+    "unregister_backend",
 ]

@@ -30,6 +30,7 @@ __all__ = [
     "BackendSpec",
     "check_profile",
     "register_backend",
+    "unregister_backend",
     "available_backends",
     "missing_backends",
     "get_spec",
@@ -198,9 +199,43 @@ class BackendSpec:
 
 _REGISTRY: dict[str, BackendSpec] = {}
 def register_backend(spec: BackendSpec) -> BackendSpec:
-    """Add ``spec`` to the registry (a later spec of the same name replaces it)."""
+    """Add a backend to the registry; return ``spec``.
+
+    A later spec of the same name replaces the earlier one (built-ins
+    included). Registering imports nothing: the spec's ``requires`` are
+    looked up, not imported, and an uninstalled backend is listed by
+    :func:`missing_backends`. Example::
+
+        class Zero(tpqp.Backend):
+            def solve(self, levels, n):
+                return tpqp.Solution(ydot=np.zeros(n), backend=self.name)
+
+        tpqp.register_backend(tpqp.BackendSpec("zero", Zero, "always zero"))
+        tpqp.solve(levels, "zero")
+        tpqp.unregister_backend("zero")
+
+    Raises:
+        TpqpError: ``spec`` is not a :class:`BackendSpec`.
+    """
+    if not isinstance(spec, BackendSpec):
+        raise TpqpError(f"register_backend takes a BackendSpec, got {type(spec).__name__}")
     _REGISTRY[spec.name] = spec
     return spec
+
+
+def unregister_backend(name: str) -> BackendSpec:
+    """Remove the backend ``name`` from the registry; return its spec.
+
+    Solvers already built keep working; new ones can no longer be created.
+
+    Raises:
+        BackendNotFound: no backend of that name is registered.
+    """
+    try:
+        return _REGISTRY.pop(name)
+    except KeyError:
+        known = ", ".join(_REGISTRY)
+        raise BackendNotFound(f"unknown backend {name!r}; registered: {known}") from None
 
 
 def available_backends() -> list[str]:
