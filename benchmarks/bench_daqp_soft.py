@@ -3,7 +3,8 @@
 DAQP's hierarchical mode minimizes row-normalized violations; with equal
 per-row soft weights (daqp 0.11's ``Model.soft_weights``) every level
 minimizes its raw squared violation, the cascade's objective. This measures,
-in one process, interleaved per stack, BLAS on one thread:
+in one process, interleaved per stack (``tpqp.bench.timing.interleaved``: a
+failed solve is counted, its time dropped), BLAS on one thread:
 
 - time per solve (median, and ratio to DAQP's plain hierarchy) of
   ``daqp-hier`` (row-normalized), ``daqp-hier raw_violations=True`` (which
@@ -26,18 +27,16 @@ Usage: python benchmarks/bench_daqp_soft.py [--stacks K] [--repeat R] [--quick]
 
 from __future__ import annotations
 
-import os
+import argparse
+from collections.abc import Callable
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import tpqp  # noqa: E402
-from tpqp import Level  # noqa: E402
+import tpqp
+from tpqp import Level
+from tpqp._util import dist_version
+from tpqp.bench.environment import pin_blas_threads
+from tpqp.bench.timing import interleaved
 
 METHODS = {
     "daqp-hier": ("daqp-hier", {}),
@@ -96,19 +95,21 @@ def run(kind: str, stacks: int, repeat: int, seed: int) -> None:
         name: tpqp.Solver(backend, on_failure="return", **opts)
         for name, (backend, opts) in METHODS.items()
     }
-    times: dict[str, list[float]] = {name: [] for name in METHODS}
+    times: dict[str, list[int]] = {name: [] for name in METHODS}
     answers: dict[str, list] = {name: [] for name in METHODS}
-    order = list(METHODS)
-    for levels in problems:
-        for name in order:  # warm-up, and the answer checked below
+
+    def case(solver: tpqp.Solver, levels: list[Level]) -> Callable[[], tpqp.Solution]:
+        return lambda: solver.solve(levels)
+
+    for k, levels in enumerate(problems):
+        for name in METHODS:  # warm-up, and the answer checked below
             answers[name].append(solvers[name].solve(levels))
-        for _ in range(repeat):
-            rng.shuffle(order)
-            for name in order:
-                start = time.perf_counter()
-                solvers[name].solve(levels)
-                times[name].append(time.perf_counter() - start)
-    base = float(np.median(times["daqp-hier"]))
+        # interleaved round-robin, the first method rotated from stack to stack
+        names = list(METHODS)[k % len(METHODS) :] + list(METHODS)[: k % len(METHODS)]
+        cases = {name: case(solvers[name], levels) for name in names}
+        for name, ns in interleaved(cases, repeat, warmup=0).items():
+            times[name].extend(ns.tolist())
+    base = float(np.median(times["daqp-hier"])) * 1e-9
     print(f"\n{kind}: {stacks} stacks x {repeat} timed solves, n = {problems[0][0].n}")
     print(
         f"{'method':<16}{'median us':>10}{'ratio':>8}{'solved':>8}{'certified':>10}"
@@ -129,7 +130,7 @@ def run(kind: str, stacks: int, repeat: int, seed: int) -> None:
                 ours = tpqp.violations(levels, solution.ydot)
                 theirs = tpqp.violations(levels, ref.ydot)
                 worst = max(worst, float(np.abs(ours - theirs).max() / (1 + theirs.max())))
-        median = float(np.median(times[name]))
+        median = float(np.median(times[name])) * 1e-9
         print(
             f"{name:<16}{median * 1e6:>10.1f}{median / base:>8.2f}{solved / stacks:>8.0%}"
             f"{certified / stacks:>10.0%}{fell / stacks:>10.0%}{worst:>11.2e}"
@@ -144,9 +145,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     stacks, repeat = (10, 3) if args.quick else (args.stacks, args.repeat)
-    import daqp
-
-    print(f"daqp {getattr(daqp, '__version__', '0.11')}, tpqp {tpqp.__version__}")
+    pin_blas_threads(1, backends=[backend for backend, _ in METHODS.values()])
+    print(f"daqp {dist_version('daqp')}, tpqp {tpqp.__version__}")
     for kind in SETS:
         run(kind, stacks, repeat, args.seed)
 

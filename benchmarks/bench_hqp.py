@@ -2,15 +2,16 @@
 
 The stacks: 13 variables, a hard box ``|ydot_i| <= b_i`` and 6 levels of 2-7
 rows mixing equality rows, one-sided dampers and two-sided bands (about 40
-rows, conflicts between levels common). Step 0 of sequence ``s`` is
-``tests/problems.mixed_stack(default_rng(s), levels=6)`` (a local copy of the
-generator, so the benchmark does not import tests/); step ``t`` drifts it
-slowly, ``J(t) = J + 0.01 t dJ`` with the bounds shifted by ``0.01 t d``, as
+rows, conflicts between levels common): sequence ``s`` is
+``tpqp.problems.DriftingStack(s)``, whose step 0 is
+``tpqp.problems.mixed_stack(default_rng(s), levels=6)`` and step ``t`` drifts
+it slowly, ``J(t) = J + 0.01 t dJ`` with the bounds shifted by ``0.01 t d``, as
 in a control loop. Every reusable solver (``tpqp.Solver``) sees the steps of
 a sequence in order, so warm starts (proxqp's native objects) are realistic.
 
-Measured per solve, interleaved across methods (in a random order at every
-step), warm-up excluded, BLAS pinned to one thread:
+Measured per solve by ``tpqp.bench.timing.interleaved`` (round-robin, the
+order rotated every step and every sequence), warm-up sequences excluded,
+BLAS pinned to one thread (``tpqp.bench.environment.pin_blas_threads``):
 
 1. ``daqp-hier``: DAQP's compiled one-shot hierarchy, the reference time;
 2. a straightforward pure-Python cascade over quadprog (this script):
@@ -24,7 +25,8 @@ step), warm-up excluded, BLAS pinned to one thread:
    tight at their slack, more of them than n): those failures are counted,
    and re-run untimed to report the active set's size and rank;
 3. one QP of that size (13 variables, the stack's ~40 rows as two-sided
-   constraints with feasible bounds, ``H = I``, ``f`` random) through
+   constraints with feasible bounds around a random point, ``H = I``, ``f``
+   random, drawn from ``default_rng([s, 2])``) through
    ``qpsolvers.solve_qp(..., solver="daqp")`` and through ``daqp.solve``;
 4. ``hqp-daqp`` and ``hqp-proxqp``: a reusable ``tpqp.Solver`` on tpqp's
    native path, the same with ``native=False`` (``qpsolvers``), and a cold
@@ -33,37 +35,36 @@ step), warm-up excluded, BLAS pinned to one thread:
    ``weighted-*`` backend; the slow solvers (osqp, scs, highs, cvxpy) are
    timed at step 0 of each sequence only.
 
-Certificates (``tpqp.certify`` at the default profile's ``certify_tol``) are
-computed outside the timed region, at the first and last step of every
-sequence. Ratios are of medians within this one run.
+Medians and percentiles are of the successful solves (a failure often stops
+early; failures are counted apart). Certificates (``tpqp.certify`` at the
+default profile's ``certify_tol``) are computed outside the timed region, at
+the first and last step of every sequence. Ratios are of medians within this
+one run.
 
 Usage: python benchmarks/bench_hqp.py [--stacks K] [--repeat R] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import contextlib
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import contextlib  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import warnings  # noqa: E402
-from collections.abc import Callable, Iterator  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import tpqp  # noqa: E402
-from tpqp.profiles import get_profile  # noqa: E402
+import tpqp
+from tpqp._util import quiet
+from tpqp.bench.environment import environment, pin_blas_threads
+from tpqp.bench.timing import interleaved
+from tpqp.problems import DRIFT, DriftingStack, stack_of_tasks
+from tpqp.profiles import get_profile
 
 N = 13
 LEVELS = 6
-DRIFT = 0.01
 #: solvers too slow to time at every step: step 0 of each sequence only
 SLOW_SOLVERS = ("osqp", "scs", "highs", "cvxpy")
 #: tolerance of the fast path / qpsolvers path comparison
@@ -73,72 +74,26 @@ SAME_TOL = 1e-6
 # --- problems ---------------------------------------------------------------
 
 
-def mixed_rows(rng: np.random.Generator, n: int = N, levels: int = LEVELS) -> list[dict]:
-    """The rows of ``tests/problems.mixed_stack(rng, n, levels, box=True)``.
-
-    Same draws in the same order (so step 0 is that stack), as arrays that
-    can drift: a hard box, then ``levels`` levels of 2-7 mixed rows.
-    """
-    b = rng.uniform(0.3, 2.0, n)
-    out = [{"J": np.eye(n), "lower": -b, "upper": b, "hard": True, "name": "box"}]
-    for k in range(levels):
-        m = int(rng.integers(2, 8))
-        J = rng.standard_normal((m, n))
-        lower = np.full(m, -np.inf)
-        upper = np.full(m, np.inf)
-        kinds = rng.integers(0, 4, m)
-        target = rng.uniform(-1.5, 1.5, m)
-        for i, kind in enumerate(kinds):
-            if kind == 0:  # equality
-                lower[i] = upper[i] = target[i]
-            elif kind == 1:  # J y >= l
-                lower[i] = target[i]
-            elif kind == 2:  # J y <= u
-                upper[i] = target[i]
-            else:  # two-sided band
-                lower[i], upper[i] = target[i] - 0.3, target[i] + 0.3
-        out.append({"J": J, "lower": lower, "upper": upper, "hard": False, "name": f"mix{k}"})
-    return out
-
-
 @dataclass
 class StackSequence:
-    """A slowly varying stack: ``levels(t)`` is step ``t`` of a control loop."""
+    """A drifting stack (``levels(t)``) and one QP of its size per sequence."""
 
     seed: int
-    rows: list[dict] = field(init=False)
-    drift: list[tuple[np.ndarray, np.ndarray]] = field(init=False)
+    stack: DriftingStack = field(init=False)
     f: np.ndarray = field(init=False)
     x0: np.ndarray = field(init=False)
     widths: tuple[np.ndarray, np.ndarray] = field(init=False)
 
     def __post_init__(self) -> None:
-        self.rows = mixed_rows(np.random.default_rng(self.seed))
-        rng = np.random.default_rng([self.seed, 1])
-        self.drift = []
-        for row in self.rows:
-            m = row["J"].shape[0]
-            dJ = np.zeros_like(row["J"]) if row["hard"] else rng.standard_normal(row["J"].shape)
-            # the box widens or shrinks by at most 0.5 per unit t (b >= 0.3: stays > 0)
-            d = rng.uniform(-0.5, 0.5, m) if row["hard"] else rng.uniform(-1.0, 1.0, m)
-            self.drift.append((dJ, d))
-        m = sum(row["J"].shape[0] for row in self.rows)
+        self.stack = DriftingStack(self.seed, N, LEVELS)
+        rng = np.random.default_rng([self.seed, 2])
+        m = sum(level.m for level in self.stack.base)
         self.f = rng.standard_normal(N)
         self.x0 = rng.uniform(-0.2, 0.2, N)
         self.widths = (rng.uniform(0.1, 1.0, m), rng.uniform(0.1, 1.0, m))
 
     def levels(self, t: int) -> list[tpqp.Level]:
-        s = DRIFT * t
-        out = []
-        for row, (dJ, d) in zip(self.rows, self.drift, strict=True):
-            if row["hard"]:  # the box: |ydot_i| <= b_i (1 + s d_i)
-                lower, upper = row["lower"] * (1 + s * d), row["upper"] * (1 + s * d)
-                J = row["J"]
-            else:
-                lower, upper = row["lower"] + s * d, row["upper"] + s * d
-                J = row["J"] + s * dJ
-            out.append(tpqp.Level(J, lower=lower, upper=upper, hard=row["hard"], name=row["name"]))
-        return out
+        return self.stack.levels(t)
 
     def single_qp(self, levels: list[tpqp.Level]) -> tuple[np.ndarray, ...]:
         """One QP of the stack's size: ``H = I``, ``f``, every row, feasible bounds."""
@@ -268,7 +223,8 @@ class Method:
     call: Callable
     every_step: bool = True  # False: step 0 of each sequence only
     hierarchy: bool = True  # its answer is a ydot to certify
-    times: list[int] = field(default_factory=list)
+    times: dict[tuple[int, int], int] = field(default_factory=dict)  # (s, t) -> ns, solved
+    calls: int = 0
     failures: int = 0
     answers: dict[tuple[int, int], np.ndarray | None] = field(default_factory=dict)
     reasons: dict[str, int] = field(default_factory=dict)
@@ -348,50 +304,44 @@ def build_methods() -> list[Method]:
 # --- the 30-variable stack of tasks ------------------------------------------
 
 
-def stack_of_tasks(seed: int = 0) -> list[tpqp.Level]:
-    """30 variables: a box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows.
-
-    The same problem as ``tests/test_levelqp.stack_of_tasks``: the equality rows
-    conflict with the box, so level 1 ends on a vertex region of the box.
-    """
-    rng = np.random.default_rng(seed)
-    n = 30
-    c = rng.uniform(-1, 1, n)
-    levels = [tpqp.Level(np.eye(n), lower=c - 0.01, upper=c + 0.01, name="box")]
-    for k, m in enumerate((3, 3, 6, 6)):
-        J = rng.standard_normal((m, n))
-        levels.append(tpqp.Level(J, J @ c + rng.uniform(-5, 5, m), name=f"eq{k}"))
-    return levels
-
-
 def stack_of_tasks_timing(repeat: int) -> list[str]:
     """Median solve time of each exact backend on the stack of tasks, by ratio (lines)."""
     levels = stack_of_tasks()
     names = ["daqp-hier", "hqp", "hqp-daqp", "hqp-quadprog"]
     variants = [(name, {}) for name in names] + [("hqp-daqp", {"polish": False})]
-    solvers = [tpqp.Solver(name, on_failure="return", **opts) for name, opts in variants]
-    times: list[list[float]] = [[] for _ in solvers]
-    shares: list[list[float]] = [[] for _ in solvers]
-    for solver in solvers:  # warm-up (numba compile or cache load)
-        solver.solve(levels)
-    for _ in range(max(repeat, 5)):
-        for i, solver in enumerate(solvers):
-            start = time.perf_counter()
-            solution = solver.solve(levels)
-            times[i].append(time.perf_counter() - start)
-            shares[i].append(solution.qp_time / max(solution.solve_time, 1e-12))
-    ref = float(np.median(times[0]))
+    solvers = {
+        name + (" polish=False" if opts else ""): tpqp.Solver(name, on_failure="return", **opts)
+        for name, opts in variants
+    }
+    last: dict[str, tpqp.Solution] = {}
+    shares: dict[str, list[float]] = {label: [] for label in solvers}
+
+    def case(label: str) -> Callable[[], str]:
+        def call() -> str:
+            last[label] = solvers[label].solve(levels)
+            return label
+
+        return call
+
+    def ok(label: str) -> bool:  # outside the timed region
+        solution = last[label]
+        shares[label].append(solution.qp_time / max(solution.solve_time, 1e-12))
+        return solution.ok
+
+    # one warm-up round: numba compile or cache load
+    timings = interleaved({label: case(label) for label in solvers}, max(repeat, 5), 1, ok=ok)
+    ref = float(np.median(timings["daqp-hier"]))
     tol = get_profile("default").certify_tol
     lines = ["", "stack of tasks (n = 30, a box of 30 narrow intervals, then 3+3+6+6 eq. rows):"]
-    for (name, opts), solver, t, share in zip(variants, solvers, times, shares, strict=True):
-        solution = solver.solve(levels)
+    for label in solvers:
+        solution, t = last[label], timings[label]
         cert = tpqp.certify(levels, solution.ydot, tol=tol) if solution.ok else None
-        label = name + (" polish=False" if opts else "")
         state = "solved" if solution.ok else solution.status.value
         gap = f"{cert.worst_gap:.1e}" if cert is not None else "-"
+        median = float(np.median(t)) if t.size else float("nan")
         lines.append(
-            f"  {label:<24} {np.median(t) * 1e6:>9.1f} us  /daqp-hier {np.median(t) / ref:6.2f}"
-            f"  qp share {np.median(share):4.0%}  {state}, worst gap {gap}"
+            f"  {label:<24} {median / 1e3:>9.1f} us  /daqp-hier {median / ref:6.2f}"
+            f"  qp share {np.median(shares[label]):4.0%}  {state}, worst gap {gap}"
         )
     return lines
 
@@ -399,48 +349,62 @@ def stack_of_tasks_timing(repeat: int) -> list[str]:
 # --- run --------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def quiet() -> Iterator[None]:
-    """Silence what the solvers print from C (osqp's polish notes, HiGHS' banner)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
 def run(methods: list[Method], sequences: list[StackSequence], steps: int, record: bool) -> None:
-    order = np.random.default_rng(12345)
+    """Every method on every step of every sequence, timed by ``timing.interleaved``.
+
+    One round per step: each method is called once per step, in an order
+    rotated by one place per step and per sequence (no method always goes
+    first at step 0, where the slow solvers join in).
+    """
     for s, seq in enumerate(sequences):
+        stacks = []
         for t in range(steps):
             levels = seq.levels(t)
-            qp = seq.single_qp(levels)
-            # interleaved in a fresh random order at every step: no method always
-            # follows the same one (the one before warms or evicts the caches)
-            for i in order.permutation(len(methods)):
-                method = methods[i]
-                if t and not method.every_step:
-                    continue
-                start = time.perf_counter_ns()
-                out = method.call(levels, qp)
-                elapsed = time.perf_counter_ns() - start
-                if not record:
-                    continue
-                method.times.append(elapsed)
-                ok = isinstance(out, np.ndarray)
-                method.answers[s, t] = out if ok else None
-                if not ok:
-                    method.failures += 1
-                    reason = failure_reason(out, levels)
-                    method.reasons[reason] = method.reasons.get(reason, 0) + 1
+            stacks.append((levels, seq.single_qp(levels)))
+        shift = s % len(methods)
+        rotated = methods[shift:] + methods[:shift]
+        time_steps(rotated, stacks, s, 0, 1, record)
+        if steps > 1:
+            time_steps([m for m in rotated if m.every_step], stacks, s, 1, steps - 1, record)
+
+
+def time_steps(
+    group: list[Method], stacks: list[tuple], s: int, first: int, count: int, record: bool
+) -> None:
+    """Steps ``first .. first + count - 1`` of sequence ``s``, interleaved over ``group``.
+
+    The answers are kept outside the timed region, by the ``ok`` predicate.
+    """
+    step = dict.fromkeys((m.name for m in group), first)
+
+    def case(method: Method) -> Callable[[], tuple[Method, int, Any]]:
+        def call() -> tuple[Method, int, Any]:
+            t = step[method.name]
+            step[method.name] = t + 1
+            return method, t, method.call(*stacks[t])
+
+        return call
+
+    def ok(value: tuple[Method, int, Any]) -> bool:
+        method, t, out = value
+        solved = isinstance(out, np.ndarray)
+        if record:
+            method.answers[s, t] = out if solved else None
+            if not solved:
+                reason = failure_reason(out, stacks[t][0])
+                method.reasons[reason] = method.reasons.get(reason, 0) + 1
+        return solved
+
+    timings = interleaved({m.name: case(m) for m in group}, count, 0, ok=ok)
+    if not record:
+        return
+    for method in group:
+        method.calls += count
+        method.failures += timings.failures[method.name]
+        steps = range(first, first + count)
+        solved = [t for t in steps if method.answers.get((s, t)) is not None]
+        for t, ns in zip(solved, timings[method.name], strict=True):
+            method.times[s, t] = int(ns)
 
 
 def failure_reason(out, levels: list[tpqp.Level]) -> str:
@@ -516,27 +480,16 @@ def compare(a: Method, b: Method) -> str:
     )
 
 
-def tpqp_version() -> str:
-    """tpqp's version and the git commit of its tree (modified or not)."""
-    import subprocess
+def median(times: dict[tuple[int, int], int]) -> float:
+    return float(np.median(list(times.values()))) if times else float("nan")
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(tpqp.__file__)))
-    try:
-        commit = subprocess.run(
-            ["git", "-C", root, "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", root, "status", "--porcelain", "--", "tpqp"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return f"tpqp {tpqp.__version__}"
-    return f"tpqp {tpqp.__version__} (git {commit}{', tpqp/ modified' if dirty else ''})"
+
+@contextlib.contextmanager
+def silenced() -> Iterator[None]:
+    """What the solvers print (osqp's polish notes, HiGHS' banner) and their warnings."""
+    with quiet(descriptor=True), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
 
 
 def main() -> None:
@@ -550,26 +503,29 @@ def main() -> None:
         args.stacks, args.repeat = min(args.stacks, 4), min(args.repeat, 4)
     steps = max(args.repeat, 1)
     tol = get_profile("default").certify_tol
+    pinned = pin_blas_threads(1, backends=tpqp.available_backends())
     wall = time.perf_counter()
 
     methods = build_methods()
     sequences = [StackSequence(args.seed + k) for k in range(args.stacks)]
     warmup = [StackSequence(10_000 + k) for k in range(3)]
-    with quiet():
+    with silenced():
         run(methods, warmup, 3, record=False)
         run(methods, sequences, steps, record=True)
     timed = time.perf_counter() - wall
-    with quiet():
+    with silenced():
         certify_all(methods, sequences, steps, tol)
         diagnose_naive(methods[1], sequences)
     certified = time.perf_counter() - wall - timed
 
     rows = [sum(lv.m for lv in seq.levels(0)) for seq in sequences]
-    print(tpqp_version())
+    env = environment()
+    dirty = {"true": ", tpqp/ modified", "false": ""}.get(env["git_dirty"], "")
+    print(f"tpqp {env['tpqp_version']} (git {env['git_commit'][:12]}{dirty}); {env['cpu_model']}")
     print(
         f"stacks: n = {N}, hard box + {LEVELS} mixed levels, {min(rows)}-{max(rows)} rows "
         f"(median {int(np.median(rows))}); {args.stacks} sequences x {steps} drifting steps "
-        f"(J + {DRIFT} t dJ), interleaved; BLAS threads = {os.environ['OPENBLAS_NUM_THREADS']}"
+        f"(J + {DRIFT} t dJ), interleaved; BLAS threads = {pinned['requested']}"
     )
     print(
         f"slow solvers ({', '.join(SLOW_SOLVERS)}): timed at step 0 of each sequence only "
@@ -579,9 +535,9 @@ def main() -> None:
         f"certificates: tpqp.certify at certify_tol = {tol:g} (default profile), steps 0 and "
         f"{steps - 1}, outside the timed region"
     )
-    print("medians and p95 include the failed solves (a failure often stops early)")
-    ref = float(np.median(methods[0].times))
-    naive = float(np.median(methods[1].times))
+    print("medians and p95 of the solved calls (a failure often stops early: counted apart)")
+    ref = median(methods[0].times)
+    naive = median(methods[1].times)
     header = (
         f"{'method':<34} {'median[us]':>10} {'p95[us]':>9} {'/daqp-hier':>10} {'/naive':>7} "
         f"{'failures':>10} {'worst gap':>10} {'gap>tol':>8}"
@@ -590,9 +546,9 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     for method in methods:
-        med = float(np.median(method.times))
-        p95 = float(np.percentile(method.times, 95))
-        fails = f"{method.failures}/{len(method.times)}"
+        med = median(method.times)
+        p95 = float(np.percentile(list(method.times.values()), 95)) if method.times else np.nan
+        fails = f"{method.failures}/{method.calls}"
         if method.hierarchy and method.gaps:
             gap = f"{max(method.gaps):.1e}"
             over = f"{method.over_tol}/{len(method.gaps)}"
@@ -618,8 +574,10 @@ def main() -> None:
     ]
     pairs = [(a, b) for a, b in pairs if a in by_name and b in by_name]
     for slow, fast in pairs:
-        gain = np.median(by_name[slow].times) / np.median(by_name[fast].times)
-        paired = np.median(np.divide(by_name[slow].times, by_name[fast].times))
+        a, b = by_name[slow].times, by_name[fast].times
+        gain = median(a) / median(b)
+        both = [key for key in a if key in b]
+        paired = np.median([a[key] / b[key] for key in both]) if both else np.nan
         print(f"  {fast:<30} over {slow:<32} x{gain:5.2f} (median paired ratio x{paired:.2f})")
     print()
     print(f"same answers (within {SAME_TOL:g}, every step; first = fast path):")
@@ -633,7 +591,7 @@ def main() -> None:
             print(f"  {method.name:<34} {count:>4} x {reason}")
     if not any(method.reasons for method in methods):
         print("  none")
-    with quiet():
+    with silenced():
         lines = stack_of_tasks_timing(steps)
     print("\n".join(lines))
     print()
