@@ -18,7 +18,7 @@ import io
 import os
 import sys
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +38,7 @@ __all__ = [
 ]
 
 _MODULES: dict[str, bool] = {}
+_Array = TypeVar("_Array", bound=np.ndarray)
 
 
 def check_flag(value: Any, what: str, owner: str, error: type[TpqpError] = TpqpError) -> bool:
@@ -114,7 +115,7 @@ def check_regularization(threshold: float, peak: float, eta: float = 0.0) -> Non
         raise ProblemError(f"eta must be a finite number >= 0, got {eta!r}")
 
 
-def readonly(array: NDArray[Any]) -> NDArray[Any]:
+def readonly(array: _Array) -> _Array:
     """``array`` itself, marked read-only (shared state a caller must not change)."""
     array.flags.writeable = False
     return array

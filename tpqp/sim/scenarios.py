@@ -291,8 +291,10 @@ def _attitude() -> Any:
     )
 
 
-def _tool_tasks(goals: dict[str, NDArray[np.float64]], orientation: bool = True):
-    out = [
+def _tool_tasks(
+    goals: dict[str, NDArray[np.float64]], orientation: bool = True
+) -> list[tasks.Task]:
+    out: list[tasks.Task] = [
         tasks.ToolPositionTask(
             goals["tool position"], gain=1.0, max_rate=0.2, name="tool position"
         )

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ..backends import Solver
 from ..exceptions import SolverFailed, TpqpError
-from ..solution import Status, residuals, violations
+from ..solution import Solution, Status, residuals, violations
 from .coordination import ANALYTIC_BACKENDS, arm_levels, joint_velocity_level
 from .plant import Plant, make_plant
 from .result import InequalityInfo, SimulationResult
@@ -216,6 +216,7 @@ class Run:
             self._level_names = [level.name for level in problem.levels]
         self._record_state(problem)
         failure = None
+        solution: Solution | None
         start = time.perf_counter_ns()
         try:
             solution = self.solver.solve(problem.levels)
@@ -224,18 +225,19 @@ class Run:
             failure = str(exc)
         self._step_time[k] = (time.perf_counter_ns() - start) * 1e-9
         self._build_time[k] = problem.build_time
-        ydot = None if solution is None else solution.ydot
+        answer = None if solution is None else solution.ydot
         status = Status.FAILED if solution is None else solution.status
         if solution is not None:
             self._solve_time[k] = solution.solve_time
-        solved = status is Status.SOLVED and ydot is not None and bool(np.isfinite(ydot).all())
+        solved = status is Status.SOLVED and answer is not None and bool(np.isfinite(answer).all())
         if status is Status.SOLVED and not solved:
             status = Status.NON_FINITE
-        if not solved:
+        if answer is None or not solved:
             if failure is None:
                 failure = f"step {k} (t = {t:.3f} s): {self.backend} returned {status.value}"
             self._messages.append((k, failure))
-            ydot = np.zeros(robot.n)
+            answer = np.zeros(robot.n)
+        ydot: NDArray[np.float64] = answer
         if self.hook is not None:
             self.hook(k, problem, solution)
         scale = float(np.min(self._limits / np.maximum(np.abs(ydot), 1e-300)))
