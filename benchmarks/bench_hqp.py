@@ -484,6 +484,11 @@ def median(times: dict[tuple[int, int], int]) -> float:
     return float(np.median(list(times.values()))) if times else float("nan")
 
 
+def ratio(a: float, b: float) -> str:
+    """``a / b`` for the table, "-" when either has no solved call."""
+    return f"{a / b:.2f}" if np.isfinite(a) and np.isfinite(b) else "-"
+
+
 @contextlib.contextmanager
 def silenced() -> Iterator[None]:
     """What the solvers print (osqp's polish notes, HiGHS' banner) and their warnings."""
@@ -557,8 +562,8 @@ def main() -> None:
         if method.cert_failed:
             over += f" ({method.cert_failed} ref failed)"
         print(
-            f"{method.name:<34} {med / 1e3:>10.1f} {p95 / 1e3:>9.1f} {med / ref:>10.2f} "
-            f"{med / naive:>7.2f} {fails:>10} {gap:>10} {over:>8}"
+            f"{method.name:<34} {med / 1e3:>10.1f} {p95 / 1e3:>9.1f} {ratio(med, ref):>10} "
+            f"{ratio(med, naive):>7} {fails:>10} {gap:>10} {over:>8}"
         )
     print("(/daqp-hier, /naive: this method's median over the reference's; < 1 is faster)")
 
