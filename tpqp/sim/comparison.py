@@ -26,8 +26,8 @@ class Comparison:
 
     Attributes:
         scenario, seed: what ran.
-        results: per backend, its :class:`SimulationResult`.
-        metrics: per backend, its :class:`RunMetrics`.
+        results: per backend, its :class:`~tpqp.sim.SimulationResult`.
+        metrics: per backend, its :class:`~tpqp.sim.RunMetrics`.
     """
 
     scenario: str
@@ -39,7 +39,7 @@ class Comparison:
         """One flat row per backend (:meth:`RunMetrics.as_row`).
 
         Runs on a non-ideal plant or with coordination also carry their
-        :class:`PlantMetrics` fields.
+        :class:`~tpqp.sim.PlantMetrics` fields.
         """
         rows = []
         for backend, m in self.metrics.items():
@@ -51,7 +51,7 @@ class Comparison:
         return rows
 
     def distance(self, a: str, b: str) -> dict[str, float]:
-        """:func:`trajectory_distance` of two of the backends' runs."""
+        """:func:`~tpqp.sim.trajectory_distance` of two of the backends' runs."""
         return trajectory_distance(self.results[a], self.results[b])
 
     def format(self) -> str:

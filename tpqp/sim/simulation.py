@@ -8,7 +8,7 @@ additively). It records what a comparison needs (time, configuration,
 ``ydot``, every task's value and activation, per-level violations and
 residuals, per-step build and solve time and status, the tool and vehicle
 poses and the scenario's errors) as NumPy arrays in a
-:class:`SimulationResult`, which also exports a tidy (long-format) table.
+:class:`~tpqp.sim.SimulationResult`, which also exports a tidy (long-format) table.
 
 The plant (:mod:`tpqp.sim.plant`) decides what the robot does with the
 command: ``"ideal"`` applies it (the default), ``"vehicle-lag"`` is a sluggish
@@ -419,7 +419,7 @@ def simulate(
         **options: backend options (with a backend name).
 
     Returns:
-        The :class:`SimulationResult`.
+        The :class:`~tpqp.sim.SimulationResult`.
 
     Raises:
         TpqpError: bad ``steps`` or ``on_failure``, unknown backend or
