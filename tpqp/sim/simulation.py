@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from ..backends import Solver
 from ..exceptions import SolverFailed, TpqpError
 from ..solution import Solution, Status, residuals, violations
+from ..tasks import InequalityTask
 from .coordination import ANALYTIC_BACKENDS, arm_levels, joint_velocity_level
 from .plant import Plant, make_plant
 from .result import InequalityInfo, SimulationResult
@@ -81,8 +82,6 @@ def _arm_solver(solver: Solver) -> Solver:
 
 
 def _scenario_info(scenario: Scenario) -> dict[str, Any]:
-    from ..tasks import InequalityTask
-
     inequalities = {
         task.name: InequalityInfo(np.array(task.minimum), np.array(task.maximum))
         for task in scenario.stack.tasks
