@@ -198,6 +198,8 @@ class BackendSpec:
 
 
 _REGISTRY: dict[str, BackendSpec] = {}
+
+
 def register_backend(spec: BackendSpec) -> BackendSpec:
     """Add a backend to the registry; return ``spec``.
 
