@@ -327,3 +327,15 @@ def test_bench_plant_and_coordination_are_the_runs_of_simulate(capsys, tmp_path)
         cli.main(["bench", "--scenario", SCENARIO, "--plant", "lagging"])
     assert exit_.value.code == 2
     assert "invalid choice: 'lagging'" in capsys.readouterr().err
+
+
+def test_time_left_leaves_the_first_step_out():
+    """The first step (imports, numba compilation) took 38 s of a 292 s run; one step
+    later the old estimate said 532173 s left. The rate is that of the steps after it."""
+    remaining = cli._Remaining()
+    remaining.update(38.0, 1)
+    assert math.isnan(remaining.left(14000))
+    remaining.update(38.5, 51)  # 50 steps in 0.5 s: 0.01 s a step
+    assert remaining.left(14000) == pytest.approx(0.01 * (14000 - 51))
+    remaining.update(60.0, 14000)
+    assert remaining.left(14000) == 0.0

@@ -238,6 +238,31 @@ def cmd_list(args: argparse.Namespace) -> int:
 PROGRESS_EVERY = 15.0
 
 
+class _Remaining:
+    """Seconds left from the rate since the first step.
+
+    The first step of a run carries the imports and the numba compilation
+    (38 s of a 5 min default run): a rate that includes it overestimates the
+    rest a thousandfold after one step. The rate is taken over the steps after
+    the first one; until there is one, nothing is estimated.
+    """
+
+    def __init__(self) -> None:
+        self.first: tuple[float, int] | None = None  # (elapsed, done) at the first call
+        self.now: tuple[float, int] = (0.0, 0)
+
+    def update(self, elapsed: float, done: int) -> None:
+        if self.first is None:
+            self.first = (elapsed, done)
+        self.now = (elapsed, done)
+
+    def left(self, total: int) -> float:
+        if self.first is None or self.now[1] <= self.first[1]:
+            return math.nan
+        rate = (self.now[0] - self.first[0]) / (self.now[1] - self.first[1])
+        return rate * max(total - self.now[1], 0)
+
+
 def _progress(label: str):  # type: ignore[no-untyped-def]
     """A progress callback: a tqdm bar on a terminal, a line every PROGRESS_EVERY s otherwise."""
     import time
@@ -245,15 +270,23 @@ def _progress(label: str):  # type: ignore[no-untyped-def]
     if not sys.stderr.isatty():
         start = time.monotonic()
         last = [start]
+        estimate = _Remaining()
 
         def line(done: int, total: int, text: str = "") -> None:
             now = time.monotonic()
-            if now - last[0] < PROGRESS_EVERY and done < total:
+            estimate.update(now - start, done)
+            if now - last[0] < PROGRESS_EVERY and done < total and done != 1:
                 return
             last[0] = now
             elapsed = now - start
-            left = elapsed * (total - done) / done if done else math.nan
-            eta = f", about {left:.0f} s left" if math.isfinite(left) else ""
+            left = estimate.left(total)
+            if done == 1:
+                eta = (
+                    " (the first step: imports and compiling the kernels, "
+                    "left out of the estimate)"
+                )
+            else:
+                eta = f", about {left:.0f} s left" if math.isfinite(left) else ""
             where = f", {text}" if text else ""
             print(
                 f"tpqp {label}: {100 * done / max(total, 1):.0f} % ({done}/{total}){where}, "
