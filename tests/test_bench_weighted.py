@@ -12,9 +12,9 @@ from tpqp.backends.weighted_ import WeightedQP
 WEIGHTED = [b for b in available_backends() if b.startswith("weighted-")]
 
 
-def test_weights_are_geometric_over_the_level_magnitude():
-    J0 = np.array([[3.0, 0.0], [0.0, 1.0]])  # largest squared row norm 9
-    J1 = np.array([[0.0, 0.1]])  # 0.01
+def test_weights_are_geometric_and_raised_for_short_rows():
+    J0 = np.array([[3.0, 0.0], [0.0, 1.0]])  # largest squared row norm 9: not divided
+    J1 = np.array([[0.0, 0.1]])  # 0.01: raised 100x
     levels = [
         tpqp.Level(np.eye(2), lower=-np.ones(2), upper=np.ones(2), hard=True),
         tpqp.Level(J0, np.zeros(2)),
@@ -23,20 +23,39 @@ def test_weights_are_geometric_over_the_level_magnitude():
     backend = WeightedQP("weighted-daqp", weight_ratio=10.0, regularization=1e-3)
     weights, epsilon = backend.weights(levels)
     assert weights[0] is None
-    assert weights[1] == pytest.approx(1.0 / 9.0)
+    assert weights[1] == pytest.approx(1.0)
     assert weights[2] == pytest.approx(0.1 / 0.01)
     assert epsilon == pytest.approx(1e-3 * 0.1)
+
+
+def test_the_objective_is_scaled_to_its_largest_active_weight():
+    """Ranks 0, 1, 2 weigh 1, 0.1, 0.01; with level 0 inactive the QP sees 1 and 0.1."""
+    levels = [
+        tpqp.Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], activation=[0.0, 0.0]),
+        tpqp.Level(np.array([[1.0, 0.0]]), np.array([0.3])),
+        tpqp.Level(np.array([[1.0, 1.0]]), np.array([0.0])),
+    ]
+    backend = WeightedQP("weighted-daqp", weight_ratio=10.0, regularization=1e-3)
+    qp = backend.problem(levels, 2)
+    assert qp.extras["objective_scale"] == pytest.approx(0.1)
+    assert qp.extras["weights"] == pytest.approx([10.0, 1.0, 0.1])
+    assert qp.extras["regularization"] == pytest.approx(1e-3 * 0.01 / 0.1)
+    # the minimizer is that of the unscaled weights 0.1, 0.01 (normal equations by hand)
+    A = np.array([[1.0, 0.0], [1.0, 1.0]])
+    W = np.diag([0.1, 0.01])
+    expected = np.linalg.solve(A.T @ W @ A + 1e-5 * np.eye(2), A.T @ W @ np.array([0.3, 0.0]))
+    np.testing.assert_allclose(tpqp.solve(levels, "weighted-daqp").ydot, expected, atol=1e-7)
 
 
 @pytest.mark.parametrize("backend", WEIGHTED)
 def test_equality_levels_match_the_weighted_least_squares_closed_form(backend):
     rng = np.random.default_rng(2)
-    J0, J1 = rng.standard_normal((2, 5)), 3.0 * rng.standard_normal((4, 5))
+    J0, J1 = 0.2 * rng.standard_normal((2, 5)), 3.0 * rng.standard_normal((4, 5))
     x0, x1 = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 4)
     levels = [tpqp.Level(J0, x0), tpqp.Level(J1, x1)]
     solution = tpqp.solve(levels, backend)
-    b0 = 1.0 / np.max(np.sum(J0**2, axis=1))
-    b1 = 0.1 / np.max(np.sum(J1**2, axis=1))
+    b0 = 1.0 / min(1.0, np.max(np.sum(J0**2, axis=1)))
+    b1 = 0.1 / min(1.0, np.max(np.sum(J1**2, axis=1)))
     eps = 1e-3 * 0.1
     # independent: the normal equations of the stacked, square-root-weighted system
     A = np.vstack([np.sqrt(b0) * J0, np.sqrt(b1) * J1, np.sqrt(eps) * np.eye(5)])
@@ -80,7 +99,14 @@ def test_a_wrong_answer_reported_solved_is_caught(monkeypatch):
 
 
 def test_weighted_osqp_solves_feasible_mixed_stacks():
-    """It failed 23 of 300 such stacks ("dual infeasible", max_iter) with weights 100^-k."""
+    """It failed 23 of 300 such stacks ("dual infeasible", max_iter) with weights 100^-k.
+
+    With weights 10^-k (not divided for long rows) one of these 100 stacks has a
+    Hessian of condition 1.4e8 that OSQP does not solve to 1e-7 within the
+    profile's 10000 iterations (it does with 100000): it says "solved
+    inaccurate", which is reported, never called solved. No feasible stack is
+    called infeasible.
+    """
     import sys
     from pathlib import Path
 
@@ -91,8 +117,12 @@ def test_weighted_osqp_solves_feasible_mixed_stacks():
         pytest.skip("osqp not installed")
     rng = np.random.default_rng(0)
     solver = tpqp.Solver("weighted-osqp", on_failure="return")
-    statuses = [solver.solve(mixed_stack(rng)).status for _ in range(100)]
-    assert statuses.count(tpqp.Status.SOLVED) == 100
+    solutions = [solver.solve(mixed_stack(rng)) for _ in range(100)]
+    statuses = [s.status for s in solutions]
+    assert statuses.count(tpqp.Status.SOLVED) == 99
+    inaccurate = [s for s in solutions if s.status is not tpqp.Status.SOLVED]
+    assert [s.status for s in inaccurate] == [tpqp.Status.INACCURATE]
+    assert inaccurate[0].native_status == "solved inaccurate"
 
 
 def test_a_hard_row_of_small_norm_is_checked_in_ydot_units(monkeypatch):
@@ -132,3 +162,28 @@ def test_the_baseline_moves_the_robot():
     metrics = result.metrics()
     assert metrics.converged
     assert metrics.final_errors["tool position"] < 0.01
+
+
+def test_the_baseline_converges_on_the_random_goal_scenario():
+    """uvms-random seed 0: with every level divided by its largest squared row norm,
+    the tool pose (rows of norm 2.4) lost a factor 5.6 to the arm's posture task and
+    stayed 0.044 rad off its goal orientation (threshold 0.02) on 5 of 5 seeds."""
+    sim = pytest.importorskip("tpqp.sim")
+    metrics = sim.simulate("uvms-random", "weighted-daqp", seed=0).metrics()
+    assert metrics.converged
+    assert metrics.final_errors["tool orientation"] < 0.02
+
+
+@pytest.mark.skipif("weighted-osqp" not in WEIGHTED, reason="osqp not installed")
+@pytest.mark.parametrize(
+    ("scenario", "seed"),
+    [("uvms4-reach", 3), ("uvms-reach", 0)],
+)
+def test_weighted_osqp_does_not_fail_on_the_reach_scenarios(scenario, seed):
+    """uvms4-reach seed 3 failed 383 of 400 steps (largest active weight 3e-5: OSQP's
+    absolute tolerances on a tiny objective); uvms-reach seed 0, the objective scaled,
+    284 ("dual infeasible" under OSQP's default 1e-4 infeasibility tolerance)."""
+    sim = pytest.importorskip("tpqp.sim")
+    result = sim.simulate(scenario, "weighted-osqp", seed=seed, on_failure="continue")
+    assert result.failures == 0
+    assert result.metrics().converged

@@ -12,13 +12,24 @@ The weights are what a careful pink or mink user sets by hand, computed:
 - ``beta_k = weight_ratio^-k / s_k``: geometric in the soft level's rank ``k``
   (0 for the highest; every soft level counts, active or not, so a weight
   never changes when a level switches on), divided by the level's magnitude
-  ``s_k = max_i ||J_{k,i}||^2`` (its largest squared row norm; 1 for an
-  all-zero level). A residual of one unit of ``ydot`` costs the same at
-  every level of the same rank, whatever the task's units and scale.
-- ``epsilon = regularization * min_k beta_k * s_k``: the damping sits
+  ``s_k = min(1, max_i ||J_{k,i}||^2)`` (its largest squared row norm, at
+  most 1; 1 for an all-zero level). A level of short rows (a manipulability
+  gradient of norm 0.06) is raised so that a residual of one unit of
+  ``ydot`` costs it its rank's weight; a level of long rows keeps its
+  geometric weight: dividing it down as well put it level with the next one
+  (a tool pose row of norm 2.4 lost a factor 5.6 of the decade to the arm's
+  posture task below, which then held the tool 0.06 rad off its goal).
+- ``epsilon = regularization * min_k weight_ratio^-k``: the damping sits
   ``regularization`` (default 1e-3) below the smallest level weight, so it
   never outweighs a task (the old absolute 1e-6 with weights 100^-k did on
   every stack of more than 3 soft levels and the robot stood still).
+- The whole objective is divided by the largest weight of a level with
+  active rows. The minimizer is the same, but the weights the solver sees
+  start at 1 rather than at ``weight_ratio^-k``: a solver's absolute
+  tolerances (OSQP's ``eps_abs``, DAQP's) are then on the scale of the
+  objective. Unscaled, OSQP failed from step 17 on (383 of 400 steps) of
+  ``uvms4-reach`` seed 3, where the largest active weight was 3e-5, and
+  stopped 17 % above the optimum on that step's QP.
 
 Every level trades against every other: this is what strict priorities are
 compared with. Hard levels are constraints (two-sided rows, equality rows as
@@ -35,6 +46,8 @@ point satisfies the hard rows (a solver that returned a wrong, often huge,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +61,37 @@ from .registry import Backend, BackendSpec, register_backend
 GROSS_VIOLATION = 1e-3
 
 
+@dataclass
+class WeightedProblem:
+    """The QP a :class:`WeightedQP` solves for one hierarchy.
+
+    Attributes:
+        H, f: the objective ``1/2 x^T H x + f^T x`` over ``x = (ydot, w)``.
+        C, lower, upper: the rows ``lower <= C x <= upper`` (hard rows, then
+            the soft inequality rows with their slacks).
+        const: the objective's constant term (``1/2 sum beta_k ||b_k||^2`` of
+            the equality rows), so that ``value + const`` is the weighted cost.
+        hard_rows: per hard level ``(k, J, lower, upper)`` of its active rows.
+        slack_rows: per soft level with inequality rows ``(J, lower, upper,
+            slack weights)``.
+        extras: the weights, the regularization and the objective's scale.
+    """
+
+    H: np.ndarray
+    f: np.ndarray
+    C: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    const: float
+    hard_rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
+    slack_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+    extras: dict[str, Any]
+
+    def value(self, x: np.ndarray) -> float:
+        """The weighted cost at ``x`` (objective plus constant)."""
+        return 0.5 * float(x @ self.H @ x) + float(self.f @ x) + self.const
+
+
 class WeightedQP(Backend):
     """One weighted QP over all levels.
 
@@ -58,8 +102,9 @@ class WeightedQP(Backend):
             (default 10: a pink/mink user's usual decade per priority).
         regularization: damping ``epsilon`` of ``||ydot||^2`` relative to the
             smallest soft level weight, > 0 (default 1e-3).
-        scale_levels: divide each level's weight by its largest squared row
-            norm (default True; False gives the bare geometric weights).
+        scale_levels: raise the weight of a level of short rows by its largest
+            squared row norm (default True; False gives the bare geometric
+            weights).
         weight_by_activation: weight each row's cost by its activation squared.
         native: use tpqp's direct solver APIs where they exist.
     """
@@ -82,6 +127,15 @@ class WeightedQP(Backend):
         self.by_activation = self.flag("weight_by_activation")
         native = self.flag("native")
         self.qp = QPSolver(str(self.options["solver"]), self.profile, native)
+        if self.qp.solver == "osqp":
+            # OSQP's infeasibility tests are absolute (1e-4 by default): a
+            # direction that only the low levels weigh (curvature 1e-5 in the
+            # scaled objective) looks flat to them, and OSQP called 284 of 400
+            # strictly convex QPs of uvms-reach "dual infeasible". At the
+            # profile's tolerance they hold only for a real certificate.
+            self.qp.settings.update(
+                eps_prim_inf=self.profile.tol, eps_dual_inf=self.profile.tol
+            )
 
     def weights(self, levels: Sequence[Level]) -> tuple[list[float | None], float]:
         """Per level its weight ``beta_k`` (None for a hard level), and ``epsilon``.
@@ -105,14 +159,37 @@ class WeightedQP(Backend):
             if self.scale_levels and level.m:
                 largest = float(np.max(np.sum(level.J**2, axis=1)))
                 if np.isfinite(largest) and largest > 0.0:
-                    scale = largest
+                    # raised for small rows only: a level is never weighted
+                    # below its rank's weight (see the module docstring)
+                    scale = min(1.0, largest)
             weights.append(geometric / scale)
             base.append(geometric)
         epsilon = self.regularization * (min(base) if base else 1.0)
         return weights, epsilon
 
-    def solve(self, levels: Sequence[Level], n: int) -> Solution:
+    def problem(self, levels: Sequence[Level], n: int) -> WeightedProblem:
+        """The weighted QP of ``levels`` over ``x = (ydot, w)`` (``w``: the slacks).
+
+        Args:
+            levels: the hierarchy, highest priority first.
+            n: number of velocity variables.
+
+        Returns:
+            the :class:`WeightedProblem`: ``min 1/2 x^T H x + f^T x`` subject to
+            ``lower <= C x <= upper``.
+        """
         weights, epsilon = self.weights(levels)
+        # the objective divided by the largest weight of a level with rows in
+        # it: the same minimizer, but the weights the QP sees start at 1
+        # instead of weight_ratio^-k, which solvers with absolute tolerances
+        # (daqp, proxqp, osqp) otherwise round away
+        present = [
+            w for w, level in zip(weights, levels, strict=True)
+            if w is not None and level.m and bool(np.any(level.activation > 0))
+        ]  # fmt: skip
+        top = max(present) if present else 1.0
+        weights = [None if w is None else w / top for w in weights]
+        epsilon /= top
         Hy = epsilon * np.eye(n)
         fy = np.zeros(n)
         slack_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -161,7 +238,16 @@ class WeightedQP(Backend):
         C = np.vstack(C_blocks) if C_blocks else np.zeros((0, nv))
         lo = np.concatenate(lo_blocks) if lo_blocks else np.zeros(0)
         hi = np.concatenate(hi_blocks) if hi_blocks else np.zeros(0)
-        extras: dict = {"weights": weights, "regularization": epsilon}
+        return WeightedProblem(
+            H, f, C, lo, hi, const, hard_rows, slack_rows,
+            {"weights": weights, "regularization": epsilon, "objective_scale": top},
+        )  # fmt: skip
+
+    def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        qp = self.problem(levels, n)
+        H, f, C, lo, hi = qp.H, qp.f, qp.C, qp.lower, qp.upper
+        const, hard_rows, slack_rows = qp.const, qp.hard_rows, qp.slack_rows
+        extras: dict = dict(qp.extras)
         if C.shape[0] == 0:
             # no constraint row: the minimizer solves H x = -f (H is positive
             # definite through epsilon); qpsolvers' unconstrained path calls
@@ -170,7 +256,7 @@ class WeightedQP(Backend):
             extras["closed_form"] = True
         else:
             result = self.qp.solve(H, f, C, lo, hi, slot="weighted")
-        common = {
+        common: dict[str, Any] = {
             "backend": self.name,
             "options": dict(self.options),
             "qp_time": float(getattr(result, "time", 0.0) or 0.0),
@@ -274,4 +360,4 @@ for _solver, (_module, _extra) in SOLVER_MODULES.items():
         )
     )
 
-__all__ = ["WeightedQP"]
+__all__ = ["WeightedProblem", "WeightedQP"]
