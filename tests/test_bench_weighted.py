@@ -107,10 +107,6 @@ def test_weighted_osqp_solves_feasible_mixed_stacks():
     inaccurate", which is reported, never called solved. No feasible stack is
     called infeasible.
     """
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
     from tpqp.problems import mixed_stack
 
     if "weighted-osqp" not in WEIGHTED:
