@@ -8,17 +8,17 @@ apply them to batched decompositions without recomputing anything.
 Which Penrose conditions hold (``A A# A = A``, ``A# A A# = A#``, ``A A#`` and
 ``A# A`` symmetric):
 
-=========================  ====================================================
-form                       conditions that hold
-=========================  ====================================================
-:func:`pinv`               all four (up to the rank tolerance)
-:func:`damped_pinv`        3 and 4 (symmetry) always; 1 and 2 only as mu -> 0
-:func:`svd_regularized_pinv`  3 and 4 always; 1 and 2 exactly when no non-zero
-                           singular value lies below the threshold
-:func:`icat_pinv`          with ``A`` binary (``A^2 = A``), ``Q = I`` and no
-                           eigenvalue of ``M`` in (0, threshold): it is the
-                           Moore-Penrose inverse of ``A X``, all four
-=========================  ====================================================
+==============================  ====================================================
+form                            conditions that hold
+==============================  ====================================================
+:func:`pinv`                    all four (up to the rank tolerance)
+:func:`damped_pinv`             3 and 4 (symmetry) always; 1 and 2 only as mu -> 0
+:func:`svd_regularized_pinv`    3 and 4 always; 1 and 2 exactly when no non-zero
+                                singular value lies below the threshold
+:func:`icat_pinv`               with ``A`` binary (``A^2 = A``), ``Q = I`` and no
+                                eigenvalue of ``M`` in (0, threshold): it is the
+                                Moore-Penrose inverse of ``A X``, all four
+==============================  ====================================================
 """
 
 from __future__ import annotations

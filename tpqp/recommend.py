@@ -697,6 +697,7 @@ def recommend(
 
     Args:
         source: one of
+
             - a sequence of stacks (each a list of :class:`tpqp.Level`):
               every candidate solves every stack (timed, certified; see
               :func:`records_from_stacks`), one verdict named ``"stacks"``;

@@ -18,55 +18,55 @@ An output directory holds:
 
 Columns of ``results.csv``:
 
-========================  ====================================================
-scenario, backend,        what ran (``profile`` is the tolerance profile given
-profile, seed             to the QP backends; ``-`` for the analytic ones)
-steps, dt                 control steps run, period [s]
-status                    ``completed`` or ``error`` (the run raised)
-message                   the error, or the first solver failure, or empty
-solved_rate               fraction of steps the solver solved
-failures                  steps the solver failed
-converged                 every scenario error below its threshold to the end
-time_to_converge_s        [s], NaN when not converged
-final_error_1, _2         the scenario's first and second errors at the end
-                          (tool or vehicle position [m]; orientation [rad])
-safety_violation          worst crossing of a safety objective beyond its
-                          tolerance (0: none)
-worst_margin_task,        the inequality task with the smallest margin, and it
+============================  ====================================================
+scenario, backend,            what ran (``profile`` is the tolerance profile given
+profile, seed                 to the QP backends; ``-`` for the analytic ones)
+steps, dt                     control steps run, period [s]
+status                        ``completed`` or ``error`` (the run raised)
+message                       the error, or the first solver failure, or empty
+solved_rate                   fraction of steps the solver solved
+failures                      steps the solver failed
+converged                     every scenario error below its threshold to the end
+time_to_converge_s            [s], NaN when not converged
+final_error_1, _2             the scenario's first and second errors at the end
+                              (tool or vehicle position [m]; orientation [rad])
+safety_violation              worst crossing of a safety objective beyond its
+                              tolerance (0: none)
+worst_margin_task,            the inequality task with the smallest margin, and it
 worst_margin
-max_speed                 max ``||ydot||`` commanded
-saturated_steps           steps the plant's velocity limits scaled down
-max_jump                  max ``||ydot(t + dt) - ydot(t)||``
-max_jump_action           the same around action switches (NaN: none)
-max_jump_activation       the same around activation on/off transitions
-warm_median_s, warm_p95_s, per-step solve with the reusable Solver (warm-up
-warm_max_s                steps excluded)
-cold_median_s, cold_p95_s a fresh ``tpqp.solve`` on the sampled steps
-build_median_s            tasks -> levels, per step
-ratio_to_baseline         warm median / the baseline backend's, same run
-baseline                  the baseline backend
-cert_samples              sampled steps certified (:func:`tpqp.certify`)
-cert_passed               of which within the profile's certificate tolerance
-cert_worst_gap            largest per-level gap over the samples
-wall_s                    wall time of the run (simulation, cold solves and
-                          certificates)
-qp_median_s               median per-step time inside QP solver calls
-                          (``Solution.qp_time``; 0: no QP called)
-qp_calls_median           median QPs solved per step (``Solution.qp_calls``)
-overhead_share            1 - qp_median_s / warm_median_s: tpqp's share
-qp_level_share            per level, the fraction of steps on which it solved
-                          a QP (``extras["paths"]``), ``;``-separated; empty
-                          when the backend does not record paths
-max_jump_rel              max over steps and entries of
-                          ``|ydot_i(t + dt) - ydot_i(t)| / limit_i``, the jump
-                          as a fraction of the plant's velocity limit
-                          (dimensionless; max_jump mixes m/s and rad/s)
-options                   backend options given on top of the defaults
-                          (``--option`` and ``--sweep``), ``key=value;...``
-host, cpu                 ``socket.gethostname()`` and the CPU model of the
-                          process that ran the row (a Dask worker's on a
-                          cluster); times are compared only within a host
-========================  ====================================================
+max_speed                     max ``||ydot||`` commanded
+saturated_steps               steps the plant's velocity limits scaled down
+max_jump                      max ``||ydot(t + dt) - ydot(t)||``
+max_jump_action               the same around action switches (NaN: none)
+max_jump_activation           the same around activation on/off transitions
+warm_median_s, warm_p95_s,    per-step solve with the reusable Solver (warm-up
+warm_max_s                    steps excluded)
+cold_median_s, cold_p95_s     a fresh ``tpqp.solve`` on the sampled steps
+build_median_s                tasks -> levels, per step
+ratio_to_baseline             warm median / the baseline backend's, same run
+baseline                      the baseline backend
+cert_samples                  sampled steps certified (:func:`tpqp.certify`)
+cert_passed                   of which within the profile's certificate tolerance
+cert_worst_gap                largest per-level gap over the samples
+wall_s                        wall time of the run (simulation, cold solves and
+                              certificates)
+qp_median_s                   median per-step time inside QP solver calls
+                              (``Solution.qp_time``; 0: no QP called)
+qp_calls_median               median QPs solved per step (``Solution.qp_calls``)
+overhead_share                1 - qp_median_s / warm_median_s: tpqp's share
+qp_level_share                per level, the fraction of steps on which it solved
+                              a QP (``extras["paths"]``), ``;``-separated; empty
+                              when the backend does not record paths
+max_jump_rel                  max over steps and entries of
+                              ``|ydot_i(t + dt) - ydot_i(t)| / limit_i``, the jump
+                              as a fraction of the plant's velocity limit
+                              (dimensionless; max_jump mixes m/s and rad/s)
+options                       backend options given on top of the defaults
+                              (``--option`` and ``--sweep``), ``key=value;...``
+host, cpu                     ``socket.gethostname()`` and the CPU model of the
+                              process that ran the row (a Dask worker's on a
+                              cluster); times are compared only within a host
+============================  ====================================================
 
 A swept backend's rows carry the variant label as ``backend``, e.g.
 ``icat[reg_threshold=0.01]`` (the swept options, sorted; see
