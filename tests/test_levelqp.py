@@ -361,7 +361,7 @@ def level_scaled(levels: list[Level]) -> list[Level]:
 
 
 INF = np.inf
-#: fuzz reproducers (badly scaled rows; /work/notes/fuzz_findings.md, branch cascade)
+#: fuzz reproducers (badly scaled rows)
 SCALED_1 = [  # n = 1: absolute QP tolerances against slack costs of 1e-8
     Level(
         np.array([[0.001820394910197578], [-0.00020612355446443214]]),

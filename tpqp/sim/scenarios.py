@@ -11,8 +11,8 @@ name and seed give identical scenarios.
 The catalogue (:func:`scenario_names`), each on the 7-joint arm
 (``uvms-*``) and the 4-joint arm (``uvms4-*``):
 
-- ``reach``: grasp an object near the seafloor with the full stack of the
-  notes: safety (joint limits, minimum altitude), prerequisite (horizontal
+- ``reach``: grasp an object near the seafloor with the full stack of
+  ``docs/maths/tasks.md``: safety (joint limits, minimum altitude), prerequisite (horizontal
   attitude, manipulability), action-defining (tool position and
   orientation), optional (vehicle alignment, arm preferred shape), minimum
   velocity.

@@ -255,8 +255,8 @@ class ArmShapeTask(EqualityTask):
 class ArmFixedTask(VelocityTask):
     """Arm fixed: ``qdot = rate`` (default 0) [E, constraint].
 
-    ``J = [I_l, 0]``. The notes also allow [E, optimization]; pass
-    ``category="optional"``.
+    ``J = [I_l, 0]``. As an optimization objective rather than a constraint
+    (categories: ``docs/maths/tasks.md``), pass ``category="optional"``.
 
     Args:
         rate: desired joint velocities [rad/s], scalar or shape (l,).

@@ -57,8 +57,8 @@ class ObstacleAvoidanceTask(InequalityTask):
     One row per (body sphere, obstacle) pair, body-major:
     ``x = ||p - c|| - r_body - r_obstacle`` (surface-to-surface distance [m]),
     with ``p = p_f + wRf offset`` the sphere centre. For a point of the rigid
-    body ``v_P = v_f + omega x (wRf offset)`` (notes, "Points attached to a
-    rigid space"), hence ``J = n^T (J_v - [wRf offset x] J_omega)`` with
+    body ``v_P = v_f + omega x (wRf offset)`` (the velocity of a point fixed
+    to a rigid body), hence ``J = n^T (J_v - [wRf offset x] J_omega)`` with
     ``n = (p - c) / ||p - c||``.
 
     Args:

@@ -56,7 +56,7 @@ class ToolOrientationTask(EqualityTask):
     ``x = rho = log(wRt wRg^T)``, the rotation vector (world axes) that takes
     the goal frame ``<g>`` onto the tool frame ``<t>``; the goal is
     ``x0 = 0`` and the reference rate ``-gain rho``. Its exact derivative
-    (notes, "Derivative of rotation vector") is
+    (rotation vectors: ``docs/maths/tasks.md``) is
 
     .. math:: \\dot\\rho = [n n^T + N(\\theta)]\\, \\omega_t = L(\\rho) J_\\omega \\dot y
 

@@ -3,8 +3,8 @@
 Vehicle Jacobians follow the package's velocity convention: ``v_b, w_b`` are projected on the
 vehicle frame, so a world-axes task reads them through ``wRb``
 (``wJ = blockdiag(wRb) bJ``); e.g. the vehicle position has
-``J = [0, wRb, 0]`` (notes, exercise one, with the opposite sign since here
-``x`` is the vehicle position, not the goal-to-vehicle distance).
+``J = [0, wRb, 0]`` (the opposite sign of the goal-to-vehicle distance's
+Jacobian, since here ``x`` is the vehicle position).
 """
 
 from __future__ import annotations
@@ -270,9 +270,10 @@ class AltitudeTask(_VehicleTask, InequalityTask):
 class VehicleMotionTask(_VehicleTask, VelocityTask):
     """Vehicle motion minimization: ``[v_b; w_b] = rate`` (default 0) [E, optional].
 
-    ``J = [0, I_6]``. The notes class it [E, constraint] when the vehicle
-    must not move (e.g. resting on the seabed) and [E, optimization]
-    otherwise: pass ``category="constraint"`` for the former.
+    ``J = [0, I_6]``. It is a constraint [E, constraint] when the vehicle
+    must not move (e.g. resting on the seabed) and an optimization objective
+    otherwise (categories: ``docs/maths/tasks.md``): pass
+    ``category="constraint"`` for the former.
 
     Args:
         rate: desired ``[v_b; w_b]`` [m/s, rad/s], scalar or shape (6,).
