@@ -66,7 +66,7 @@ def log3(R: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def rotation_vector_rate_matrix(rho: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The matrix ``L`` with ``D rho = L w`` (rotation vectors: ``docs/maths/tasks.md``).
+    """The matrix ``L`` with ``D rho = L w`` (notes, "Derivative of rotation vector").
 
     For ``rho = log(R)`` with ``Rdot = [w x] R`` (``w`` the angular velocity
     of the moving frame with respect to the fixed one, world axes):
