@@ -120,7 +120,7 @@ class TpqpHelp(Directive):
 
 
 class TpqpPublicApi(Autosummary):
-    """``.. tpqp-public-api::``: a summary table of ``tpqp.__all__``.
+    """``.. tpqp-public-api::`` (in reStructuredText): a summary table of ``tpqp.__all__``.
 
     Each name links to where it is defined (``tpqp.Level`` to
     ``tpqp.level.Level``), so the table follows the package when a name moves.
@@ -135,7 +135,7 @@ class TpqpPublicApi(Autosummary):
             obj = getattr(tpqp, name)
             module = getattr(obj, "__module__", None)
             if module and module.startswith("tpqp") and hasattr(obj, "__qualname__"):
-                names.append(f"{module}.{obj.__qualname__}")
+                names.append(f"~{module}.{obj.__qualname__}")
         self.content = StringList(names)
         return super().run()
 
