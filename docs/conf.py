@@ -43,7 +43,12 @@ extensions = [
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", "notebooks/README.md", "notebooks/strip_outputs.py", "**/.ipynb_checkpoints"]
+exclude_patterns = [
+    "_build",
+    "notebooks/README.md",
+    "notebooks/strip_outputs.py",
+    "**/.ipynb_checkpoints",
+]
 templates_path = ["_templates"]
 
 # Markdown pages: $...$ and $$...$$ maths, definition lists, heading anchors.
@@ -69,13 +74,11 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
 napoleon_use_ivar = True
-napoleon_custom_sections = [("Options", "params_style"), ("Options shared by tp and icat", "params_style")]
+# The backends document their keyword options in an "Options:" section.
+napoleon_custom_sections = [("Options", "params_style")]
 
 html_theme = "furo"
 html_title = f"tpqp {release}"
-
-nitpicky = False
-suppress_warnings = ["myst.header"]
 
 
 def _modules_first(import_by_name):  # type: ignore[no-untyped-def]

@@ -171,7 +171,7 @@ def test_orientation_error_is_the_rotation_vector(robot):
     w_b = np.array([0.0, 0.0, -1.0])
     ydot = np.concatenate((np.zeros(l + 3), w_b))
     assert np.allclose(task.jacobian(robot) @ ydot, [0.0, 0.0, -1.0])
-    # the rotation-vector rate matrix n n^T + N(theta), written out
+    # the notes' form n n^T + N(theta), written out
     rho = np.array([0.3, -1.1, 0.7])
     theta = np.linalg.norm(rho)
     n = rho / theta
