@@ -1,26 +1,35 @@
-"""Cost of building the levels of a state against the cost of solving them.
+"""The whole control step against the solve alone, split into its phases.
 
 For each UVMS scenario, at the scenario's initial state and at a state a
-few control steps later (tasks active, transitions under way), measure in
-one process, interleaved:
+few control steps later (tasks active, transitions under way), time in one
+process, interleaved round by round (every timed call runs once per round,
+so a disturbance of the shared machine hits all of them alike):
 
-- ``build``: ``PriorityStack.build(robot, t)`` (every task's rows, then the
-  levels), the kinematics already computed when the state was set;
-- ``kinematics``: ``robot.set_configuration(q)`` (one
-  ``pin.computeJointJacobians`` and ``pin.updateFramePlacements``);
+- ``kin``: ``robot.set_configuration(q)``, the kinematics of a new state
+  (one ``pin.computeJointJacobians`` and ``pin.updateFramePlacements``);
+- ``eval``: the same, then every task's value and Jacobian (the frames'
+  placements and Jacobians read from the robot for the first time);
+- ``rows``: the same, then every task's rows (``Task.compute``: value,
+  Jacobian, reference rate, activation, bounds);
+- ``build``: the same, then ``PriorityStack.build(robot, t)`` (the rows,
+  the transition activations, the stacking and the :class:`tpqp.Level`
+  creation);
 - ``solve``: ``tpqp.Solver(backend).solve(levels)`` for ``icat`` and
-  ``hqp-daqp`` on the same levels;
+  ``hqp-daqp`` on the levels of that state;
+- ``step``: ``set_configuration``, ``build`` and ``solve`` in one call, the
+  whole control step but the integration.
 
-and report medians and the ratios ``build / solve`` and ``(build + solve) /
-solve`` (the whole control step over the solve alone). Last, the per-call
-overhead of ``tpqp.Solver.solve`` itself (hierarchy validation, timing,
-status checks, ``Solution``), measured with a backend that does nothing but
-return a ``Solution``. Timings are medians of ``--repeat`` rounds of
-``--inner`` calls; compare runs by these ratios, not by absolute times, on a
-shared machine (``--cpu`` times with the process CPU clock, less disturbed
-by other processes). BLAS pinned to one thread.
+The table gives the phases as differences (``tasks = eval - kin``,
+``activ. = rows - eval``, ``levels = build - rows``) and the ratio
+``step / solve`` per backend. Times are medians over ``--repeat`` rounds of
+the mean of ``--inner`` calls (``--cpu``: the process CPU clock, less
+disturbed by other processes). Compare runs by these ratios, not by their
+absolute times, on a shared machine. BLAS pinned to one thread. Last, the
+per-call overhead of ``tpqp.Solver.solve`` itself, with a backend that does
+nothing but return a ``Solution``.
 
-Runs against any tpqp tree on ``PYTHONPATH`` (public API only), so that a
+Runs against any tpqp tree on ``PYTHONPATH`` (the public API, plus the
+tasks' ``_evaluate`` to split the evaluation from the rows), so that a
 before/after comparison is two runs of this file.
 
 Usage: python benchmarks/bench_build.py [--repeat N] [--inner K] [--tasks] [--cpu]
@@ -36,6 +45,7 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -45,19 +55,22 @@ from tpqp.sim import make_scenario  # noqa: E402
 SCENARIOS = ("uvms-navigate-grasp", "uvms-reach", "uvms-singular", "uvms4-reach")
 BACKENDS = ("icat", "hqp-daqp")
 
-
 CLOCK = time.perf_counter
 
 
-def _median_time(call, repeat: int, inner: int) -> float:
-    """Median over ``repeat`` rounds of the mean time of ``inner`` calls [s]."""
-    rounds = []
+def _interleaved(calls: dict[str, Callable[[], object]], repeat: int, inner: int) -> dict:
+    """Median over ``repeat`` rounds of the mean time of ``inner`` calls [s], per call.
+
+    Each round runs every call ``inner`` times, one call after the other.
+    """
+    rounds: dict[str, list[float]] = {key: [] for key in calls}
     for _ in range(repeat):
-        start = CLOCK()
-        for _ in range(inner):
-            call()
-        rounds.append((CLOCK() - start) / inner)
-    return float(np.median(rounds))
+        for key, call in calls.items():
+            start = CLOCK()
+            for _ in range(inner):
+                call()
+            rounds[key].append((CLOCK() - start) / inner)
+    return {key: float(np.median(values)) for key, values in rounds.items()}
 
 
 class _NoopBackend(tpqp.Backend):
@@ -74,9 +87,15 @@ def _solver_overhead(levels, repeat: int, inner: int) -> tuple[float, float]:
     tpqp.register_backend(tpqp.BackendSpec("bench-noop", _NoopBackend, "no-op (benchmark)"))
     solver = tpqp.Solver("bench-noop")
     n = levels[0].n
-    total = _median_time(lambda: solver.solve(levels), repeat, inner * 10)
-    alone = _median_time(lambda: solver.backend.solve(levels, n), repeat, inner * 10)
-    return total, alone
+    times = _interleaved(
+        {
+            "total": lambda: solver.solve(levels),
+            "alone": lambda: solver.backend.solve(levels, n),
+        },
+        repeat,
+        inner * 10,
+    )
+    return times["total"], times["alone"]
 
 
 def _states(name: str, steps: int):
@@ -92,6 +111,71 @@ def _states(name: str, steps: int):
     yield scenario, t
 
 
+def _calls(scenario, t: float, solvers: dict) -> dict[str, Callable[[], object]]:
+    """The timed calls of one state (see the module docstring)."""
+    robot, stack = scenario.robot, scenario.stack
+    q = robot.configuration
+    tasks = stack.tasks
+    transitions = stack.actions.transition_activations(t) if stack.actions else {}
+    weights = [transitions.get(id(task), 1.0) for task in tasks]
+    levels = stack.build(robot, t).levels
+
+    def kin() -> None:
+        robot.set_configuration(q)
+
+    def evaluate() -> None:
+        robot.set_configuration(q)
+        for task in tasks:
+            task._evaluate(robot)
+
+    def rows() -> None:
+        robot.set_configuration(q)
+        for task, a in zip(tasks, weights, strict=True):
+            task.compute(robot, a)
+
+    def build() -> None:
+        robot.set_configuration(q)
+        stack.build(robot, t)
+
+    calls: dict[str, Callable[[], object]] = {
+        "kin": kin,
+        "eval": evaluate,
+        "rows": rows,
+        "build": build,
+    }
+    for backend, solver in solvers.items():
+        solver.solve(levels)  # first call (compile or cache load) outside the timing
+
+        def solve(solver=solver) -> None:
+            solver.solve(levels)
+
+        def step(solver=solver) -> None:
+            robot.set_configuration(q)
+            solver.solve(stack.build(robot, t).levels)
+
+        calls[f"solve {backend}"] = solve
+        calls[f"step {backend}"] = step
+    return calls
+
+
+def _task_calls(scenario, t: float) -> dict[str, Callable[[], object]]:
+    """Per task: a new state, then that task's rows (its frames read first); the state alone."""
+    robot, stack = scenario.robot, scenario.stack
+    q = robot.configuration
+    transitions = stack.actions.transition_activations(t) if stack.actions else {}
+
+    def one(task, a: float) -> Callable[[], object]:
+        def call() -> None:
+            robot.set_configuration(q)
+            task.compute(robot, a)
+
+        return call
+
+    calls = {task.name: one(task, transitions.get(id(task), 1.0)) for task in stack.tasks}
+    calls["(kinematics)"] = lambda: robot.set_configuration(q)
+    return calls
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=15, help="rounds per timing")
@@ -99,61 +183,56 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=40, help="control steps to the 2nd state")
     parser.add_argument("--tasks", action="store_true", help="also time each task's rows")
     parser.add_argument("--cpu", action="store_true", help="time with the process CPU clock")
+    parser.add_argument("--scenario", action="append", help="only these scenarios")
     args = parser.parse_args(argv)
     global CLOCK
     CLOCK = time.process_time if args.cpu else time.perf_counter
 
-    head = f"{'scenario':<22} {'t':>5} {'rows':>4} {'build':>8} {'kinem.':>8}"
+    print(
+        "times in us (medians); tasks = values and Jacobians, activ. = rates, activations "
+        "and bounds, levels = stacking and Level creation; step/s = whole step / solve"
+    )
+    head = (
+        f"{'scenario':<20} {'t':>4} {'rows':>4} {'kin':>6} {'tasks':>6} {'activ.':>6} "
+        f"{'levels':>6} {'build':>6}"
+    )
     for backend in BACKENDS:
-        head += f" {backend:>9} {'b/s':>5} {'step/s':>6}"
-    print("times in us (medians); b/s = build / solve, step/s = (build + solve) / solve")
+        head += f" {backend:>9} {'step/s':>6}"
     print(head)
     ratios: dict[str, list[float]] = {backend: [] for backend in BACKENDS}
     last_levels = None
-    for name in SCENARIOS:
+    for name in args.scenario or SCENARIOS:
         try:
             states = list(_states(name, args.steps))
         except tpqp.TpqpError as error:
-            print(f"{name:<22} skipped: {error}")
+            print(f"{name:<20} skipped: {error}")
             continue
         for scenario, t in states:
-            robot, stack = scenario.robot, scenario.stack
-            problem = stack.build(robot, t)
-            last_levels = problem.levels
-            rows = sum(level.m for level in problem.levels)
-            q = robot.configuration
-            build = _median_time(lambda: stack.build(robot, t), args.repeat, args.inner)  # noqa: B023
-            kinematics = _median_time(
-                lambda: robot.set_configuration(q),  # noqa: B023
-                args.repeat,
-                args.inner,
+            solvers = {b: tpqp.Solver(b, on_failure="return") for b in BACKENDS}
+            calls = _calls(scenario, t, solvers)
+            last_levels = scenario.stack.build(scenario.robot, t).levels
+            m = sum(level.m for level in last_levels)
+            medians = _interleaved(calls, args.repeat, args.inner)
+            times = {key: value * 1e6 for key, value in medians.items()}
+            kin, ev, rw, bd = times["kin"], times["eval"], times["rows"], times["build"]
+            line = (
+                f"{name:<20} {t:4.2f} {m:4d} {kin:6.1f} {ev - kin:6.1f} {rw - ev:6.1f} "
+                f"{bd - rw:6.1f} {bd:6.1f}"
             )
-            line = f"{name:<22} {t:5.2f} {rows:4d} {build * 1e6:8.1f} {kinematics * 1e6:8.1f}"
             for backend in BACKENDS:
-                solver = tpqp.Solver(backend, on_failure="return")
-                solver.solve(problem.levels)
-                solve = _median_time(
-                    lambda: solver.solve(problem.levels),  # noqa: B023
-                    args.repeat,
-                    args.inner,
-                )
-                ratios[backend].append(build / solve)
-                line += f" {solve * 1e6:9.1f} {build / solve:5.2f} {(build + solve) / solve:6.2f}"
-            print(line)
+                solve, step = times[f"solve {backend}"], times[f"step {backend}"]
+                ratios[backend].append(step / solve)
+                line += f" {solve:9.1f} {step / solve:6.2f}"
+            print(line, flush=True)
             if args.tasks:
-                transitions = stack.actions.transition_activations(t) if stack.actions else {}
-                for task in stack.tasks:
-                    a = transitions.get(id(task), 1.0)
-                    cost = _median_time(
-                        lambda: task.compute(robot, a),  # noqa: B023
-                        args.repeat,
-                        args.inner,
-                    )
-                    print(f"    {task.name:<28} {cost * 1e6:8.1f}")
+                costs = _interleaved(_task_calls(scenario, t), args.repeat, args.inner)
+                kin_alone = costs.pop("(kinematics)")
+                for task_name, cost in costs.items():
+                    print(f"    {task_name:<28} {(cost - kin_alone) * 1e6:8.1f}")
     for backend, values in ratios.items():
         if values:
             print(
-                f"build / solve with {backend}: median {np.median(values):.2f}, "
+                f"step / solve with {backend}: median {np.median(values):.2f}, "
                 f"max {np.max(values):.2f}"
             )
     if last_levels is not None:
