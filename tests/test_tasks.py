@@ -171,25 +171,31 @@ def test_orientation_error_is_the_rotation_vector(robot):
     w_b = np.array([0.0, 0.0, -1.0])
     ydot = np.concatenate((np.zeros(l + 3), w_b))
     assert np.allclose(task.jacobian(robot) @ ydot, [0.0, 0.0, -1.0])
-    # the notes' form n n^T + N(theta), written out
+    # at a general error rho, the Jacobian is [n n^T + N(theta)] J_w, written out here
     rho = np.array([0.3, -1.1, 0.7])
     theta = np.linalg.norm(rho)
     n = rho / theta
     nx = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
     P = np.eye(3) - np.outer(n, n)
     N = theta / 2 * (1 / np.tan(theta / 2) * np.eye(3) - nx) @ P
-    L = tasks.geometry.rotation_vector_rate_matrix(rho)
-    assert np.allclose(L, np.outer(n, n) + N)
-    assert np.allclose(L, pin.Jlog3(pin.exp3(rho)).T)  # inverse left Jacobian of SO(3)
+    R = robot.vehicle_rotation
+    task.set_goal(pin.exp3(rho).T @ R)  # R goal^T = exp(rho)
+    rows = task.compute(robot)
+    assert np.allclose(rows.x, rho)
+    J_w = robot.frame_jacobian(robot.vehicle_frame)[3:]
+    assert np.allclose(rows.J, (np.outer(n, n) + N) @ J_w)
 
 
-def test_log3_near_zero_and_pi():
+def test_rotation_error_near_zero_and_pi(robot):
+    place(robot, roll=0.2, pitch=-0.1, yaw=0.7)
+    R = robot.frame_pose("tool")[0]
+    task = tasks.ToolOrientationTask(np.eye(3))
     rng = np.random.default_rng(0)
     for angle in [0.0, 1e-9, 1e-4, 0.5, 2.9, 3.05, np.pi - 1e-7]:
         axis = rng.standard_normal(3)
         axis /= np.linalg.norm(axis)
-        rho = tasks.geometry.log3(pin.exp3(axis * angle))
-        assert np.allclose(rho, axis * angle, atol=1e-8)
+        task.set_goal(pin.exp3(axis * angle).T @ R)
+        assert np.allclose(task.value(robot), axis * angle, atol=1e-8)
 
 
 def test_heading_error_wraps(robot):

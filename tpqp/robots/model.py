@@ -106,6 +106,8 @@ class RobotModel:
                     "1-DoF arm joints only (give continuous joints finite limits)"
                 )
         self._floating = floating
+        # Pinocchio's columns [v_b, w_b, qdot] -> ydot's [qdot, v_b, w_b]
+        self._columns = np.r_[6 : model.nv, 0:6] if floating else None
         self._base_nq = 7 if floating else 0
         self._base_nv = 6 if floating else 0
         self.n_arm = model.nv - self._base_nv
@@ -148,10 +150,10 @@ class RobotModel:
                 f"model {self.name!r}: frame index {frame} out of range "
                 f"[0, {len(self.model.frames)})"
             )
-        try:
-            return self._frame_ids[frame]
-        except (KeyError, TypeError):
-            raise FrameNotFound(str(frame), self.name, list(self._frame_ids)) from None
+        index = self._frame_ids.get(frame) if isinstance(frame, str) else None
+        if index is None:
+            raise FrameNotFound(str(frame), self.name, list(self._frame_ids))
+        return index
 
     def has_frame(self, name: str) -> bool:
         """Whether the model has a frame called ``name``."""
@@ -197,12 +199,10 @@ class RobotModel:
         J = self._jacobians.get(frame)  # cached under the name or index given
         if J is None:
             fid = self.frame_id(frame)
-            J_pin = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
-            if self._floating:
-                J = np.concatenate((J_pin[:, 6:], J_pin[:, :6]), axis=1)
-            else:
-                J = np.array(J_pin)
-            J = _readonly(J)
+            J = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
+            if self._columns is not None:
+                J = J.take(self._columns, axis=1)
+            J.flags.writeable = False  # a new array either way
             self._jacobians[frame] = J
         return J
 

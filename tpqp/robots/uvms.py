@@ -76,6 +76,7 @@ class UVMS(RobotModel):
     """
 
     has_vehicle = True
+    _eta: NDArray[np.float64] | None
 
     def __init__(
         self,
@@ -143,11 +144,13 @@ class UVMS(RobotModel):
     def eta(self) -> NDArray[np.float64]:
         """Vehicle pose ``[x y z phi theta psi]`` [m, rad], shape (6,) (a copy).
 
-        Read back from the configuration (``theta`` in [-pi/2, pi/2], ``phi``
-        and ``psi`` in [-pi, pi]), once per state.
+        Read from the vehicle frame's placement (``pin.rpy.matrixToRpy``:
+        ``theta`` in [-pi/2, pi/2], ``phi`` and ``psi`` in [-pi, pi]), once
+        per state.
         """
         if self._eta is None:
-            self._eta = _readonly(self.from_configuration(self._q)[0])
+            R, p = self.frame_pose(self.vehicle_frame)
+            self._eta = _readonly(np.concatenate((p, pin.rpy.matrixToRpy(R))))
         return self._eta.copy()
 
     @property
@@ -198,7 +201,7 @@ class UVMS(RobotModel):
         return np.concatenate((c[:3], rpy)), c[7:].copy()
 
     def _on_configuration(self) -> None:
-        self._eta: NDArray[np.float64] | None = None  # computed when asked for
+        self._eta = None  # computed when asked for
 
 
 def load_uvms(variant: str = "uvms7") -> UVMS:

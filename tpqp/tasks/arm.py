@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import TaskError
 from .geometry import cross
+from .robot import Robot
 from .task import Category, EqualityTask, InequalityTask, VelocityTask, _vector
 
 __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
@@ -17,7 +18,7 @@ __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTas
 _UNLIMITED = 1e10  # |limit| above this is "no limit" (Pinocchio stores +-DBL_MAX)
 
 
-def _joint_indices(task: Any, robot: Any, joints: Sequence[str] | None) -> NDArray[np.intp]:
+def _joint_indices(task: Any, robot: Robot, joints: Sequence[str] | None) -> NDArray[np.intp]:
     if joints is None:
         return np.arange(robot.n_arm)
     names = list(robot.joint_names)
@@ -80,7 +81,7 @@ class JointLimitsTask(InequalityTask):
         self.joints = None if joints is None else list(joints)
         self._joint_band = np.asarray(band, dtype=float)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         indices = _joint_indices(self, robot, self.joints)
         lower = np.asarray(robot.joint_lower)[indices]
         upper = np.asarray(robot.joint_upper)[indices]
@@ -107,7 +108,7 @@ class JointLimitsTask(InequalityTask):
         self._set_thresholds(self._indices.size)
         self._J = _selection(self._indices, robot.n)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return robot.q[self._indices], self._J
 
 
@@ -165,16 +166,16 @@ class ManipulabilityTask(InequalityTask):
         self.rows = rows
         self.frame = frame
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
         self._arm = robot.arm_columns
         self._check_rows(1)
 
-    def manipulability(self, robot: Any) -> float:
+    def manipulability(self, robot: Robot) -> float:
         """``mu`` at the robot's state."""
         return float(self.value(robot)[0])
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         J6 = robot.frame_jacobian(self._fid)[:, self._arm]
         rows = self._ROWS[self.rows]
         Jr = J6[rows]
@@ -239,7 +240,7 @@ class ArmShapeTask(EqualityTask):
         self.target = _vector(preferred, "preferred", self._label(), size)
         self._bound_model = None
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._indices = _joint_indices(self, robot, self.joints)
         if self.target.shape[0] != self._indices.size:
             raise TaskError(
@@ -248,7 +249,7 @@ class ArmShapeTask(EqualityTask):
             )
         self._J = _selection(self._indices, robot.n)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return robot.q[self._indices], self._J
 
 
@@ -266,8 +267,8 @@ class ArmFixedTask(VelocityTask):
     default_category = Category.CONSTRAINT
     default_name = "arm fixed"
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._J = _selection(np.arange(robot.n_arm), robot.n)
 
-    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def _velocity_jacobian(self, robot: Robot) -> NDArray[np.float64]:
         return self._J

@@ -1,26 +1,44 @@
-"""Rotation vectors and angles between unit vectors, with their derivatives.
+"""Cross products and angles between unit vectors, with their derivatives; SO(3) from Pinocchio.
 
-Pure NumPy (no Pinocchio), used by the tasks. Notation: a
-rotation vector is ``rho = n theta``.
+The tasks take the SO(3) maps from Pinocchio (``pin.log3``, ``pin.Jlog3``,
+``pin.skew``), through :func:`so3`, which imports it on first use: a task
+only evaluates against a robot, and a robot needs Pinocchio anyway, while
+``import tpqp.tasks`` stays free of it. Pinocchio has no cross product nor
+an angle between vectors with its Jacobian; those two are here, in NumPy.
 """
 
 from __future__ import annotations
 
 import math
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["skew", "cross", "log3", "rotation_vector_rate_matrix", "angle_between"]
+__all__ = ["so3", "rotation_error", "cross", "angle_between"]
 
-_NEAR_PI = 3.0  # [rad] above this, log3 reads the axis from the symmetric part
+_PINOCCHIO: ModuleType | None = None
+
+
+def so3() -> ModuleType:
+    """The ``pinocchio`` module, imported on the first call.
+
+    Raises:
+        tpqp.robots.MissingDependency: Pinocchio is not installed (the
+            message names the ``robot`` extra).
+    """
+    global _PINOCCHIO
+    if _PINOCCHIO is None:
+        import pinocchio
+
+        from .. import robots  # noqa: F401 - raises MissingDependency, naming the extra
+
+        _PINOCCHIO = pinocchio
+    return _PINOCCHIO
+
+
 _NEXT = np.array([1, 2, 0])  # i + 1 (mod 3)
 _AFTER = np.array([2, 0, 1])  # i + 2 (mod 3)
-
-
-def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``[v x]``, the matrix with ``[v x] u = v x u``; shape (3, 3)."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -32,79 +50,6 @@ def cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]
     # a_(i+1) b_(i+2) - a_(i+2) b_(i+1), index i cyclic: four gathers, three products
     return a.take(_NEXT, axis=-1) * b.take(_AFTER, axis=-1) - a.take(_AFTER, axis=-1) * b.take(
         _NEXT, axis=-1
-    )
-
-
-def log3(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation vector ``rho = n theta`` of a rotation matrix, ``theta`` in [0, pi].
-
-    ``R = exp([rho x])``. Accurate near ``theta = 0`` and near ``pi`` (where
-    the axis is read from the symmetric part of ``R``; at exactly ``pi`` the
-    sign of ``n`` is arbitrary and ``rho`` is discontinuous there).
-
-    Args:
-        R: rotation matrix, shape (3, 3).
-
-    Returns:
-        Rotation vector [rad], shape (3,).
-    """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    cos_theta = 0.5 * (r00 + r11 + r22 - 1.0)
-    w0, w1, w2 = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)  # n sin(theta)
-    sin_theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    theta = math.atan2(sin_theta, cos_theta)
-    w = np.array((w0, w1, w2))
-    if theta < _NEAR_PI:
-        # w theta / sin(theta); at theta = 0, w = 0 (theta / sin(theta) -> 1)
-        return w * (theta / sin_theta) if sin_theta > 0.0 else w
-    B = 0.5 * (R + R.T) - cos_theta * np.eye(3)  # (1 - cos) n n^T
-    i = int(np.argmax(np.diag(B)))
-    n = B[:, i] / math.sqrt(B[i, i] * (1.0 - cos_theta))
-    if n @ w < 0.0:
-        n = -n
-    return n * theta
-
-
-def rotation_vector_rate_matrix(rho: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The matrix ``L`` with ``D rho = L w`` (notes, "Derivative of rotation vector").
-
-    For ``rho = log(R)`` with ``Rdot = [w x] R`` (``w`` the angular velocity
-    of the moving frame with respect to the fixed one, world axes):
-
-    .. math::
-
-        L = n n^T + N(\\theta), \\quad
-        N(\\theta) = \\frac{\\theta}{2}
-        \\left[\\cot\\frac{\\theta}{2} I - [n \\times]\\right] (I - n n^T)
-
-    which equals ``I - [rho x]/2 + beta [rho x]^2`` with
-    ``beta = (1 - (theta/2) cot(theta/2)) / theta^2`` (the inverse of the
-    left Jacobian of SO(3)). ``n n^T`` changes ``|rho|``, ``N`` rotates it.
-
-    Args:
-        rho: rotation vector [rad], shape (3,), ``|rho| < 2 pi``.
-
-    Returns:
-        Shape (3, 3).
-    """
-    x, y, z = rho.tolist()
-    theta2 = x * x + y * y + z * z
-    theta = math.sqrt(theta2)
-    if theta < 1e-2:
-        beta = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
-    else:
-        half = 0.5 * theta
-        beta = (1.0 - half / math.tan(half)) / theta2
-    # [rho x]^2 = rho rho^T - theta^2 I, written out entry by entry
-    d = 1.0 - beta * theta2
-    bx, by, bz = beta * x, beta * y, beta * z
-    hx, hy, hz = 0.5 * x, 0.5 * y, 0.5 * z
-    return np.array(
-        (
-            (d + bx * x, hz + bx * y, -hy + bx * z),
-            (-hz + by * x, d + by * y, hx + by * z),
-            (hy + bz * x, -hx + bz * y, d + bz * z),
-        )
     )
 
 
@@ -162,3 +107,21 @@ def angle_between(
     if E is not None:
         J = J - t_e @ E
     return theta, J.reshape(1, -1)
+
+
+def rotation_error(
+    R: NDArray[np.float64], goal: NDArray[np.float64], J_w: NDArray[np.float64], exact: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``rho = log(R goal^T)`` and its Jacobian ``L(rho) J_w`` (``J_w`` if not ``exact``).
+
+    ``L(rho) = pin.Jlog3(R goal^T)^T``: Pinocchio's ``Jlog3`` maps a rate in
+    the local (right) tangent space, and ``d(R goal^T) = [w x] R goal^T`` is a
+    left one, so the rate matrix of a world-axes ``w`` is its transpose (the
+    inverse of the left Jacobian of SO(3)).
+    """
+    pin = so3()
+    error = R @ goal.T
+    rho = pin.log3(error)
+    if exact:
+        return rho, pin.Jlog3(error).T @ J_w
+    return rho, J_w

@@ -10,7 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import TaskError
-from .geometry import skew
+from .geometry import so3
+from .robot import Robot
 from .task import Category, InequalityTask, _vector
 
 __all__ = ["Obstacle", "BodySphere", "ObstacleAvoidanceTask"]
@@ -106,7 +107,7 @@ class ObstacleAvoidanceTask(InequalityTask):
             radius = _radius(body.radius, owner, f"body {k} radius")
             self.bodies.append(BodySphere(body.frame, radius, tuple(offset)))
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fids = [
             robot.frame_id(body.frame if body.frame is not None else robot.tool_frame)
             for body in self.bodies
@@ -115,7 +116,8 @@ class ObstacleAvoidanceTask(InequalityTask):
         self._body_radii = np.array([body.radius for body in self.bodies])
         self._check_rows(len(self.bodies) * len(self.obstacle_radii))
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        skew = so3().skew
         xs, rows = [], []
         for fid, offset, radius in zip(self._fids, self._offsets, self._body_radii, strict=True):
             R, p_f = robot.frame_pose(fid)

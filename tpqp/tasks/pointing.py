@@ -13,13 +13,14 @@ attitude horizontal).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import TaskError
-from .geometry import angle_between, skew
+from .geometry import angle_between, so3
+from .robot import Robot, VehicleRobot
 from .task import Category, InequalityTask, _flag, _vector
 from .vehicle import _check_norm_threshold
 
@@ -73,20 +74,20 @@ class PointingTask(InequalityTask):
         """Set the target point, world [m], shape (3,)."""
         self.target = _vector(target, "target", self._label(), 3)
 
-    def _frame_name(self, robot: Any) -> str:
+    def _frame_name(self, robot: Robot) -> str:
         if self.frame is None:
             raise TaskError(f"{self._label()}: no frame given")
         return self.frame
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self._frame_name(robot))
         self._check_rows(1)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         R, p = robot.frame_pose(self._fid)
         J6 = robot.frame_jacobian(self._fid)
         a = R @ self.axis
-        A = -skew(a) @ J6[3:]  # adot = omega x a
+        A = -so3().skew(a) @ J6[3:]  # adot = omega x a
         r = self.target - p
         V = -J6[:3]  # rdot = -v
         if self.horizontal:  # projection on the horizontal plane: drop the z components
@@ -139,7 +140,7 @@ class CameraCenteringTask(PointingTask):
             target, frame=frame, axis=axis, maximum=maximum, band=band, horizontal=False, **kwargs
         )
 
-    def _frame_name(self, robot: Any) -> str:
+    def _frame_name(self, robot: Robot) -> str:
         if self.frame is not None:
             return self.frame
         camera = getattr(robot, "camera_frame", None)
@@ -187,6 +188,6 @@ class VehicleAlignmentTask(PointingTask):
             **kwargs,
         )
 
-    def _frame_name(self, robot: Any) -> str:
+    def _frame_name(self, robot: Robot) -> str:
         self._require_vehicle(robot)
-        return robot.vehicle_frame
+        return cast(VehicleRobot, robot).vehicle_frame

@@ -12,13 +12,13 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from ..level import Level, split_levels
 from .actions import ActionManager
 from .exceptions import TaskError
+from .robot import Robot
 from .task import Task, TaskRows, _flag
 
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
@@ -111,7 +111,7 @@ class PriorityStack:
         groups: Sequence[PriorityGroup | Sequence[Task] | Task],
         *,
         actions: ActionManager | None = None,
-        robot: Any = None,
+        robot: Robot | None = None,
     ) -> None:
         if isinstance(groups, (Task, PriorityGroup)) or len(groups) == 0:
             raise TaskError("PriorityStack needs a sequence of groups (at least one)")
@@ -146,12 +146,12 @@ class PriorityStack:
         """Every task, in priority order."""
         return [task for group in self.groups for task in group.tasks]
 
-    def bind(self, robot: Any) -> None:
+    def bind(self, robot: Robot) -> None:
         """Bind every task to ``robot`` (resolve frames, check sizes)."""
         for task in self.tasks:
             task.bind(robot)
 
-    def build(self, robot: Any, t: float | None = None) -> StackProblem:
+    def build(self, robot: Robot, t: float | None = None) -> StackProblem:
         """Levels for the robot's current state.
 
         Args:

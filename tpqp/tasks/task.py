@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .activation import _raised_cosine
 from .exceptions import TaskError
+from .robot import Robot
 
 __all__ = [
     "Category",
@@ -70,6 +71,10 @@ class Category(enum.Enum):
     def rank(self) -> int:
         """Typical priority, 0 = highest."""
         return list(Category).index(self)
+
+
+_Vector = NDArray[np.float64]
+_Objective = tuple[_Vector, _Vector, _Vector, _Vector]
 
 
 class TaskRows(NamedTuple):
@@ -218,7 +223,7 @@ class Task(abc.ABC):
 
     # --- binding to a robot --------------------------------------------------
 
-    def bind(self, robot: Any) -> None:
+    def bind(self, robot: Robot) -> None:
         """Resolve frame names and check sizes against ``robot``'s model.
 
         Called automatically the first time the task meets a model, and by
@@ -232,14 +237,14 @@ class Task(abc.ABC):
         self._bind(robot)
         self._bound_model = robot.model
 
-    def _bind(self, robot: Any) -> None:  # noqa: B027 - optional hook
+    def _bind(self, robot: Robot) -> None:  # noqa: B027 - optional hook
         """Hook: resolve names and check sizes (default: nothing to do)."""
 
-    def _ensure_bound(self, robot: Any) -> None:
+    def _ensure_bound(self, robot: Robot) -> None:
         if robot.model is not self._bound_model:
             self.bind(robot)
 
-    def _require_vehicle(self, robot: Any) -> None:
+    def _require_vehicle(self, robot: Robot) -> None:
         if not getattr(robot, "has_vehicle", False):
             raise TaskError(
                 f"{self._label()}: needs a vehicle, but robot {robot.name!r} has a fixed base"
@@ -248,15 +253,15 @@ class Task(abc.ABC):
     # --- value and Jacobian ----------------------------------------------------
 
     @abc.abstractmethod
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Value ``x`` shape (m,) and Jacobian ``J`` shape (m, n) at the robot's state."""
 
-    def value(self, robot: Any) -> NDArray[np.float64]:
+    def value(self, robot: Robot) -> NDArray[np.float64]:
         """Task value ``x(c)`` at the robot's state, shape (m,)."""
         self._ensure_bound(robot)
         return self._evaluate(robot)[0]
 
-    def jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def jacobian(self, robot: Robot) -> NDArray[np.float64]:
         """Jacobian ``dx/dydot`` at the robot's state, shape (m, n)."""
         self._ensure_bound(robot)
         return self._evaluate(robot)[1]
@@ -264,12 +269,10 @@ class Task(abc.ABC):
     # --- rows ------------------------------------------------------------------
 
     @abc.abstractmethod
-    def _objective(
-        self, x: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def _objective(self, x: _Vector) -> _Objective:
         """``(xdot, activation, lower, upper)`` for a value ``x``, before the transition."""
 
-    def compute(self, robot: Any, transition: float = 1.0) -> TaskRows:
+    def compute(self, robot: Robot, transition: float = 1.0) -> TaskRows:
         """Every field of the task's rows at the robot's state.
 
         Args:
@@ -293,11 +296,11 @@ class Task(abc.ABC):
             activation = activation * transition
         return TaskRows(self.name, self.kind, self.category, x, J, xdot, activation, lower, upper)
 
-    def reference_rate(self, robot: Any) -> NDArray[np.float64]:
+    def reference_rate(self, robot: Robot) -> NDArray[np.float64]:
         """Reference rate ``xbar_dot`` at the robot's state, shape (m,)."""
         return self.compute(robot).xdot
 
-    def activation(self, robot: Any) -> NDArray[np.float64]:
+    def activation(self, robot: Robot) -> NDArray[np.float64]:
         """Row activations at the robot's state (no transition), shape (m,)."""
         return self.compute(robot).activation
 
@@ -335,7 +338,7 @@ class EqualityTask(Task):
     def _target(self) -> NDArray[np.float64]:
         return self.target
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x: _Vector) -> _Objective:
         xdot = self._saturate(self.gain * (self._target() - x))
         return xdot, _ones(x.shape[0]), xdot, xdot
 
@@ -447,7 +450,7 @@ class InequalityTask(Task):
         self._no_lower.flags.writeable = False
         self._no_upper.flags.writeable = False
 
-    def _check_thresholds(self, minimum, maximum, band) -> None:  # type: ignore[no-untyped-def]
+    def _check_thresholds(self, minimum: _Vector, maximum: _Vector, band: _Vector) -> None:
         if (minimum == np.inf).any() or (maximum == -np.inf).any():
             raise TaskError(f"{self._label()}: minimum may not be +inf nor maximum -inf")
         if (minimum > maximum).any():
@@ -465,22 +468,20 @@ class InequalityTask(Task):
         if self._m != m:
             self._set_thresholds(m)
 
-    def bind(self, robot: Any) -> None:  # noqa: D102 - same as Task.bind
+    def bind(self, robot: Robot) -> None:  # noqa: D102 - same as Task.bind
         super().bind(robot)
         if self._m is None:
             x, _ = self._evaluate(robot)
             self._check_rows(x.shape[0])
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x: _Vector) -> _Objective:
         if self._m == 1:
             return self._objective_scalar(float(x[0]))
         gain = self.gain
         if self._mode == "min":
-            below = True
             activation = _raised_cosine((x - self._minimum_finite) / self.band)
             x_star = self._star_min
         elif self._mode == "max":
-            below = False
             activation = _raised_cosine((self._maximum_finite - x) / self.band)
             x_star = self._star_max
         elif self._mode == "both":  # every row has both thresholds (joint limits)
@@ -512,7 +513,7 @@ class InequalityTask(Task):
                 upper = np.where(self._has_max, upper, np.inf)
         return xdot, activation, lower, upper
 
-    def _objective_scalar(self, x: float):  # type: ignore[no-untyped-def]
+    def _objective_scalar(self, x: float) -> _Objective:
         """Same as the vector path for one row, in Python floats (faster)."""
         gain, band = self.gain, float(self.band[0])
         x_min, x_max = float(self.minimum[0]), float(self.maximum[0])
@@ -566,10 +567,10 @@ class VelocityTask(Task):
         self.rate: NDArray[np.float64] = rate_arr
 
     @abc.abstractmethod
-    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def _velocity_jacobian(self, robot: Robot) -> NDArray[np.float64]:
         """Selection Jacobian, shape (m, n)."""
 
-    def bind(self, robot: Any) -> None:  # noqa: D102 - same as Task.bind
+    def bind(self, robot: Robot) -> None:  # noqa: D102 - same as Task.bind
         super().bind(robot)
         m = self._velocity_jacobian(robot).shape[0]
         try:
@@ -580,10 +581,10 @@ class VelocityTask(Task):
                 f"got shape {self._rate_spec.shape}"
             ) from None
 
-    def _evaluate(self, robot):  # type: ignore[no-untyped-def]
+    def _evaluate(self, robot: Robot) -> tuple[_Vector, _Vector]:
         J = self._velocity_jacobian(robot)
         return np.zeros(J.shape[0]), J
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x: _Vector) -> _Objective:
         xdot = self._saturate(self.rate)
         return xdot, _ones(x.shape[0]), xdot, xdot

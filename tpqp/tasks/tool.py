@@ -7,7 +7,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .geometry import log3, rotation_vector_rate_matrix
+from .geometry import rotation_error
+from .robot import Robot
 from .task import Category, EqualityTask, _flag, _rotation, _vector
 
 __all__ = ["ToolPositionTask", "ToolOrientationTask"]
@@ -43,11 +44,11 @@ class ToolPositionTask(EqualityTask):
         """Set the goal position [m], shape (3,)."""
         self.target = _vector(goal, "goal", self._label(), 3)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return robot.frame_pose(self._fid)[1].copy(), robot.frame_jacobian(self._fid)[:3]
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.frame_pose(self._fid)[1], robot.frame_jacobian(self._fid)[:3]
 
 
 class ToolOrientationTask(EqualityTask):
@@ -97,13 +98,10 @@ class ToolOrientationTask(EqualityTask):
         """Set the goal rotation ``wRg``, shape (3, 3)."""
         self.goal = _rotation(goal, "goal", self._label())
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        R = robot.frame_pose(self._fid)[0]
-        rho = log3(R @ self.goal.T)
-        J_w = robot.frame_jacobian(self._fid)[3:]
-        if self.exact_jacobian:
-            return rho, rotation_vector_rate_matrix(rho) @ J_w
-        return rho, J_w
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        R, J = robot.frame_pose(self._fid)[0], robot.frame_jacobian(self._fid)
+        return rotation_error(R, self.goal, J[3:], self.exact_jacobian)
+

@@ -10,13 +10,14 @@ vehicle frame, so a world-axes task reads them through ``wRb``
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import TaskError
-from .geometry import angle_between, log3, rotation_vector_rate_matrix, skew
+from .geometry import angle_between, rotation_error, so3
+from .robot import Robot, VehicleRobot
 from .task import (
     Category,
     EqualityTask,
@@ -39,26 +40,14 @@ __all__ = [
 _WORLD_UP = np.array([0.0, 0.0, 1.0])
 
 
-def _rpy_matrix(phi: float, theta: float, psi: float) -> NDArray[np.float64]:
-    """``Rz(psi) Ry(theta) Rx(phi)``."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ]
-    )
-
-
 class _VehicleTask:
-    """Mixin: resolve the vehicle frame and read its angular Jacobian."""
+    """Mixin: resolve the vehicle frame (the robot must have a vehicle)."""
 
-    def _bind_vehicle(self, robot: Any) -> None:
+    def _bind_vehicle(self, robot: Robot) -> VehicleRobot:
         self._require_vehicle(robot)  # type: ignore[attr-defined]
-        self._vehicle = robot.frame_id(robot.vehicle_frame)
+        vehicle = cast(VehicleRobot, robot)
+        self._vehicle = vehicle.frame_id(vehicle.vehicle_frame)
+        return vehicle
 
 
 class VehiclePositionTask(_VehicleTask, EqualityTask):
@@ -82,11 +71,11 @@ class VehiclePositionTask(_VehicleTask, EqualityTask):
         """Set the goal position [m], shape (3,)."""
         self.target = _vector(goal, "goal", self._label(), 3)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._bind_vehicle(robot)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return robot.vehicle_position.copy(), robot.frame_jacobian(self._vehicle)[:3]
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.frame_pose(self._vehicle)[1], robot.frame_jacobian(self._vehicle)[:3]
 
 
 class VehicleOrientationTask(_VehicleTask, EqualityTask):
@@ -115,19 +104,17 @@ class VehicleOrientationTask(_VehicleTask, EqualityTask):
         """Set the goal attitude: rotation matrix (3, 3) or ``[phi, theta, psi]`` [rad]."""
         if np.ndim(getattr(goal, "rotation", goal)) == 1:
             rpy = _vector(goal, "goal (roll, pitch, yaw)", self._label(), 3)
-            self.goal = _rpy_matrix(*rpy)
+            self.goal = np.array(so3().rpy.rpyToMatrix(*rpy))  # Rz(psi) Ry(theta) Rx(phi)
         else:
             self.goal = _rotation(goal, "goal", self._label())
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._bind_vehicle(robot)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        rho = log3(robot.vehicle_rotation @ self.goal.T)
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        R = robot.frame_pose(self._vehicle)[0]
         J_w = robot.frame_jacobian(self._vehicle)[3:]
-        if self.exact_jacobian:
-            return rho, rotation_vector_rate_matrix(rho) @ J_w
-        return rho, J_w
+        return rotation_error(R, self.goal, J_w, self.exact_jacobian)
 
 
 class VehicleHeadingTask(_VehicleTask, EqualityTask):
@@ -157,12 +144,11 @@ class VehicleHeadingTask(_VehicleTask, EqualityTask):
         """Set the goal yaw [rad]."""
         self.heading = float(_vector([heading], "heading", self._label(), 1)[0])
 
-    def _bind(self, robot: Any) -> None:
-        self._bind_vehicle(robot)
-        self._columns = robot.angular_columns
+    def _bind(self, robot: Robot) -> None:
+        self._columns = self._bind_vehicle(robot).angular_columns
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        phi, theta, psi = robot.eta[3:]
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        phi, theta, psi = cast(VehicleRobot, robot).eta[3:].tolist()
         cos_theta = math.cos(theta)
         if abs(cos_theta) < 1e-6:
             raise TaskError(f"{self._label()}: yaw is undefined at pitch {theta!r} (+-pi/2)")
@@ -199,15 +185,22 @@ class HorizontalAttitudeTask(_VehicleTask, InequalityTask):
         super().__init__(maximum=maximum, band=band, **kwargs)
         _check_norm_threshold(self, maximum, band)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._bind_vehicle(robot)
         self._check_rows(1)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        k_b = robot.vehicle_rotation[:, 2]
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        R = robot.frame_pose(self._vehicle)[0]
         J_w = robot.frame_jacobian(self._vehicle)[3:]
-        theta, J = angle_between(k_b, -skew(k_b) @ J_w, _WORLD_UP)
-        return np.array([theta]), J
+        k0, k1, k2 = R[:, 2].tolist()  # k_b
+        sin_theta = math.sqrt(k0 * k0 + k1 * k1)  # |k_w x k_b|, k_w = [0, 0, 1]
+        theta = math.atan2(sin_theta, k2)
+        if theta < 1e-9 or math.pi - theta < 1e-9:  # no unique axis: the general rule
+            theta, J = angle_between(R[:, 2], -so3().skew(R[:, 2]) @ J_w, _WORLD_UP)
+            return np.array((theta,)), J
+        # n = (k_w x k_b) / sin(theta) = [-k1, k0, 0] / sin(theta), xdot = n . omega
+        J = (-k1 / sin_theta) * J_w[0] + (k0 / sin_theta) * J_w[1]
+        return np.array((theta,)), J.reshape(1, -1)
 
 
 class AltitudeTask(_VehicleTask, InequalityTask):
@@ -252,7 +245,7 @@ class AltitudeTask(_VehicleTask, InequalityTask):
         self.seafloor_normal = normal / norm
         self.frame = frame
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         if self.frame is None:
             self._bind_vehicle(robot)
             self._fid = self._vehicle
@@ -260,7 +253,7 @@ class AltitudeTask(_VehicleTask, InequalityTask):
             self._fid = robot.frame_id(self.frame)
         self._check_rows(1)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         p = robot.frame_pose(self._fid)[1]
         x = float(self.seafloor_normal @ (p - self.seafloor_point))
         J = self.seafloor_normal @ robot.frame_jacobian(self._fid)[:3]
@@ -282,14 +275,14 @@ class VehicleMotionTask(_VehicleTask, VelocityTask):
     default_category = Category.OPTIONAL
     default_name = "vehicle motion"
 
-    def _bind(self, robot: Any) -> None:
-        self._bind_vehicle(robot)
+    def _bind(self, robot: Robot) -> None:
+        vehicle = self._bind_vehicle(robot)
         J = np.zeros((6, robot.n))
-        J[:, robot.vehicle_columns] = np.eye(6)
+        J[:, vehicle.vehicle_columns] = np.eye(6)
         J.flags.writeable = False
         self._J = J
 
-    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def _velocity_jacobian(self, robot: Robot) -> NDArray[np.float64]:
         return self._J
 
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
+from .robot import Robot
 from .task import Category, VelocityTask
 
 __all__ = ["MinimumVelocityTask"]
@@ -22,10 +21,10 @@ class MinimumVelocityTask(VelocityTask):
     default_category = Category.OPTIONAL
     default_name = "minimum velocity"
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         J = np.eye(robot.n)
         J.flags.writeable = False
         self._J = J
 
-    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def _velocity_jacobian(self, robot: Robot) -> NDArray[np.float64]:
         return self._J
