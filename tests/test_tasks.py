@@ -473,3 +473,65 @@ def test_task_flags_must_be_bools(make):
         with pytest.raises(TaskError, match="must be True or False"):
             make(bad)
     make(np.bool_(False))
+
+
+# --- the robot protocol ------------------------------------------------------------------
+
+
+def test_import_of_tasks_loads_no_pinocchio():
+    import subprocess
+    import sys
+
+    code = "import sys, tpqp.tasks; print('pinocchio' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+class _PointRobot:
+    """A robot of the Robot protocol without Pinocchio: one frame whose origin is q itself."""
+
+    model = object()
+    name = "point"
+    n = n_arm = 3
+    has_vehicle = False
+    joint_names = ("x", "y", "z")
+    joint_lower = np.full(3, -1.0)
+    joint_upper = np.full(3, 1.0)
+    tool_frame = "tool"
+
+    def __init__(self, q):
+        self._q = np.array(q, dtype=float)
+
+    @property
+    def q(self):
+        return self._q.copy()
+
+    @property
+    def arm_columns(self):
+        return slice(0, 3)
+
+    def frame_id(self, frame):
+        if frame not in ("tool", 0):
+            raise ModelError(f"no frame {frame!r}")
+        return 0
+
+    def frame_pose(self, frame):
+        return np.eye(3), self._q
+
+    def frame_jacobian(self, frame):
+        return np.vstack((np.eye(3), np.zeros((3, 3))))
+
+
+def test_tasks_read_any_object_of_the_robot_protocol():
+    robot = _PointRobot([0.2, -0.4, 0.9])
+    goal = np.array([0.5, 0.5, 0.5])
+    stack = tasks.PriorityStack(
+        [[tasks.JointLimitsTask(band=0.2)], [tasks.ToolPositionTask(goal, gain=2.0)]],
+        robot=robot,
+    )
+    levels = stack.build(robot).levels
+    # joint limits: z = 0.9 is inside the band of the upper limit 1.0: (1 + cos(pi/2)) / 2
+    assert levels[0].activation[2] == pytest.approx(0.5)
+    assert np.array_equal(levels[0].activation[:2], [0.0, 0.0])
+    assert np.array_equal(levels[1].J, np.eye(3))  # d(tool origin)/dq of this robot
+    assert np.allclose(levels[1].xdot, 2.0 * (goal - robot.q))

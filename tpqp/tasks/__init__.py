@@ -5,8 +5,9 @@ Jacobian with respect to ``ydot = [qdot; v_b; w_b]``, reference rate,
 activation (analytic backends) and bounds (QP backends). A
 :class:`PriorityStack` groups tasks into levels; :meth:`PriorityStack.build`
 returns them for one state. Tasks read the kinematics from a
-:class:`tpqp.robots.RobotModel` (Pinocchio, ``pip install 'tpqp[robot]'``);
-this package itself is pure NumPy.
+:class:`tpqp.robots.RobotModel` (Pinocchio, ``pip install 'tpqp[robot]'``),
+or any object of the :class:`Robot` protocol; importing this package imports
+no Pinocchio (the tasks' SO(3) maps load it when first evaluated).
 
 Typical use::
 
@@ -34,6 +35,7 @@ from .arm import ArmFixedTask, ArmShapeTask, JointLimitsTask, ManipulabilityTask
 from .exceptions import TaskError
 from .obstacle import BodySphere, Obstacle, ObstacleAvoidanceTask
 from .pointing import CameraCenteringTask, PointingTask, VehicleAlignmentTask
+from .robot import Robot, VehicleRobot
 from .stack import PriorityGroup, PriorityStack, StackProblem
 from .task import Category, EqualityTask, InequalityTask, Kind, Task, TaskRows, VelocityTask
 from .tool import ToolOrientationTask, ToolPositionTask
@@ -69,6 +71,7 @@ __all__ = [
     "PriorityGroup",
     "PriorityStack",
     "RAMPS",
+    "Robot",
     "StackProblem",
     "Task",
     "TaskError",
@@ -80,6 +83,7 @@ __all__ = [
     "VehicleMotionTask",
     "VehicleOrientationTask",
     "VehiclePositionTask",
+    "VehicleRobot",
     "VelocityTask",
     "greater_than_activation",
     "less_than_activation",

@@ -21,9 +21,12 @@ Three families: :class:`EqualityTask` (``x -> x0``), :class:`InequalityTask`
 displacement from the current configuration, zero by definition, and its
 reference rate is a given velocity).
 
-Tasks know nothing of solvers and nothing of Pinocchio: they read frame
-placements and Jacobians from the robot (:class:`tpqp.robots.RobotModel`),
-which computes the kinematics once per state.
+Tasks know nothing of solvers and import no Pinocchio: they read frame
+placements and Jacobians from the robot (any object of the
+:class:`tpqp.tasks.robot.Robot` protocol, e.g.
+:class:`tpqp.robots.RobotModel`), which computes the kinematics once per
+state; the SO(3) maps come from Pinocchio on first use
+(:func:`tpqp.tasks.geometry.so3`).
 """
 
 from __future__ import annotations

@@ -104,4 +104,3 @@ class ToolOrientationTask(EqualityTask):
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         R, J = robot.frame_pose(self._fid)[0], robot.frame_jacobian(self._fid)
         return rotation_error(R, self.goal, J[3:], self.exact_jacobian)
-
