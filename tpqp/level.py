@@ -45,6 +45,7 @@ __all__ = [
 
 _set = object.__setattr__
 _FLOAT = np.dtype(np.float64)
+_sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
 
 
 def _label(name: str, index: int | None = None) -> str:
@@ -136,13 +137,14 @@ def _values_ok(J: NDArray[np.float64], V: NDArray[np.float64]) -> bool:
     ``lower = +inf`` or ``upper = -inf``.
     """
     if V.shape[1] == 0:
-        return math.isfinite(float(J.sum()))
+        return math.isfinite(float(_sum(J, None)))
     xdot, activation, lower, upper = V
+    # the ufuncs' reduce directly: the ndarray methods add a Python-level call each
     return (
-        math.isfinite(float(J.sum()) + float(xdot.sum()))
-        and float(activation.min()) >= 0.0
-        and float(activation.max()) <= 1.0
-        and float((upper - lower).min()) >= 0.0
+        math.isfinite(float(_sum(J, None)) + float(_sum(xdot)))
+        and float(_min(activation)) >= 0.0
+        and float(_max(activation)) <= 1.0
+        and float(_min(upper - lower)) >= 0.0
     )
 
 
@@ -526,15 +528,24 @@ def split_levels(
     J.flags.writeable = False
     V.flags.writeable = False
     xdot, activation, lower, upper = V
+    n = J.shape[1]
     levels = []
     new = object.__new__
-    for k, name in enumerate(names):
+    for k, name in enumerate(names):  # Level._fill, inlined: 8 levels make it count
         a, b = bounds[k], bounds[k + 1]
         flag = hard[k]
         if type(flag) is not bool:
             flag = _flag(flag, _label(str(name), k))
         level = new(Level)
-        level._fill(J[a:b], xdot[a:b], activation[a:b], lower[a:b], upper[a:b], flag, str(name))
+        _set(level, "J", J[a:b])
+        _set(level, "xdot", xdot[a:b])
+        _set(level, "activation", activation[a:b])
+        _set(level, "lower", lower[a:b])
+        _set(level, "upper", upper[a:b])
+        _set(level, "hard", flag)
+        _set(level, "name", name if type(name) is str else str(name))
+        _set(level, "m", b - a)
+        _set(level, "n", n)
         levels.append(level)
     return levels
 

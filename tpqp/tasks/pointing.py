@@ -84,31 +84,59 @@ class PointingTask(InequalityTask):
         self._check_rows(1)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # 3-vectors in Python floats, one (6,) @ (6, n) product for the Jacobian:
+        # with A = -[a x] J_w (adot = omega x a) and V = -J_v (rdot = -v), angle_between's
+        # J = -(t_u . A) / |a| - (t_e . V) / |r| = [t_e / |r|, (t_u x a) / |a|] @ J6,
+        # since t_u^T [a x] = (t_u x a)^T (and, projected, t_u and t_e have no z).
         R, p = robot.frame_pose(self._fid)
         J6 = robot.frame_jacobian(self._fid)
-        a = R @ self.axis
-        A = -so3().skew(a) @ J6[3:]  # adot = omega x a
-        r = self.target - p
-        V = -J6[:3]  # rdot = -v
+        a0, a1, a2 = (R @ self.axis).tolist()
+        t0, t1, t2 = self.target.tolist()
+        p0, p1, p2 = p.tolist()
+        r0, r1, r2 = t0 - p0, t1 - p1, t2 - p2
+        full = (a0, a1, a2)  # the turning axis a is the unprojected one
         if self.horizontal:  # projection on the horizontal plane: drop the z components
-            a[2] = 0.0
-            A[2] = 0.0
-            r[2] = 0.0
-            V[2] = 0.0
-        a_norm = math.sqrt(float(a @ a))
-        r_norm = math.sqrt(float(r @ r))
+            a2 = r2 = 0.0
+        a_norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        r_norm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
         if a_norm < 1e-9:
             raise TaskError(f"{self._label()}: the pointing axis is vertical, no heading")
         if r_norm < 1e-9:
             where = "above or below" if self.horizontal else "at"
             raise TaskError(f"{self._label()}: the target is {where} the frame origin")
-        u, e = a / a_norm, r / r_norm
-        # udot = (I - u u^T) A / |a|; the u u^T part is dropped: angle_between only
-        # projects U on directions orthogonal to u (same for e)
-        U = A / a_norm
-        E = V / r_norm
-        theta, J = angle_between(u, U, e, E)
-        return np.array([theta]), J
+        u = (a0 / a_norm, a1 / a_norm, a2 / a_norm)
+        e = (r0 / r_norm, r1 / r_norm, r2 / r_norm)
+        sin_theta = math.sqrt(
+            (u[1] * e[2] - u[2] * e[1]) ** 2
+            + (u[2] * e[0] - u[0] * e[2]) ** 2
+            + (u[0] * e[1] - u[1] * e[0]) ** 2
+        )
+        cos_theta = u[0] * e[0] + u[1] * e[1] + u[2] * e[2]
+        theta = math.atan2(sin_theta, cos_theta)
+        if theta < 1e-9:  # the minimum of a norm: zero Jacobian
+            return np.array((theta,)), np.zeros((1, J6.shape[1]))
+        if math.pi - theta < 1e-9:  # no unique plane: the general rule picks one
+            U = -so3().skew(np.array(full)) @ J6[3:]
+            E = -J6[:3]
+            if self.horizontal:
+                U[2] = 0.0
+                E[2] = 0.0
+            theta, J = angle_between(np.array(u), U / a_norm, np.array(e), E / r_norm)
+            return np.array((theta,)), J
+        t_u = [(e[i] - cos_theta * u[i]) / sin_theta for i in range(3)]
+        t_e = [(u[i] - cos_theta * e[i]) / sin_theta for i in range(3)]
+        f0, f1, f2 = full
+        c = np.array(
+            (
+                t_e[0] / r_norm,
+                t_e[1] / r_norm,
+                t_e[2] / r_norm,
+                (t_u[1] * f2 - t_u[2] * f1) / a_norm,
+                (t_u[2] * f0 - t_u[0] * f2) / a_norm,
+                (t_u[0] * f1 - t_u[1] * f0) / a_norm,
+            )
+        )
+        return np.array((theta,)), (c @ J6).reshape(1, -1)
 
 
 class CameraCenteringTask(PointingTask):

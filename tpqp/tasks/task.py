@@ -309,7 +309,7 @@ class Task(abc.ABC):
 
     def _saturate(self, xdot: NDArray[np.float64]) -> NDArray[np.float64]:
         if self.max_rate < math.inf:
-            norm = math.sqrt(float(xdot @ xdot))
+            norm = math.hypot(*xdot.tolist())  # a few rows: cheaper than a numpy reduction
             if norm > self.max_rate:
                 xdot = xdot * (self.max_rate / norm)
         return xdot
@@ -488,11 +488,11 @@ class InequalityTask(Task):
             activation = _raised_cosine((self._maximum_finite - x) / self.band)
             x_star = self._star_max
         elif self._mode == "both":  # every row has both thresholds (joint limits)
-            below = x <= self._middle  # ruled by the nearer threshold
-            activation = _raised_cosine(
-                np.where(below, x - self._minimum_finite, self._maximum_finite - x) / self.band
-            )
-            x_star = np.where(below, self._star_min, self._star_max)
+            # ruled by the nearer threshold: x - x_min <= x_max - x exactly when x <= middle
+            to_min = x - self._minimum_finite
+            to_max = self._maximum_finite - x
+            activation = _raised_cosine(np.minimum(to_min, to_max) / self.band)
+            x_star = np.where(to_min <= to_max, self._star_min, self._star_max)
         else:
             below = np.where(self._both, x <= self._middle, self._has_min)  # ruled by the min
             activation = np.where(
