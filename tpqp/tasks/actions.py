@@ -26,6 +26,8 @@ from .task import Task
 
 __all__ = ["Action", "ActionManager"]
 
+_EXACT_ENDS = tuple(RAMPS.values())  # ramps known to map 0 -> 0.0 and 1 -> 1.0 exactly
+
 
 class Action:
     """A named set of tasks.
@@ -129,6 +131,8 @@ class ActionManager:
 
     def _progress(self, t: float) -> float:
         s = min(max((t - self.switch_time) / self.duration, 0.0), 1.0)  # not np.clip: slow
+        if (s == 0.0 or s == 1.0) and self._ramp in _EXACT_ENDS:
+            return s  # before or after the ramp: the shipped ramps give 0 and 1 exactly
         return float(self._ramp(np.float64(s)))
 
     def switch(self, name: str, t: float) -> None:
