@@ -485,6 +485,14 @@ def test_import_of_tasks_loads_no_pinocchio():
     code = "import sys, tpqp.tasks; print('pinocchio' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+    # without Pinocchio, the first SO(3) use names the extra to install
+    code = (
+        "import sys; sys.modules['pinocchio'] = None\n"
+        "from tpqp.tasks.geometry import so3\n"
+        "try:\n    so3()\nexcept ImportError as e:\n    print(type(e).__name__, e)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("MissingDependency") and "'tpqp[robot]'" in out.stdout
 
 
 class _PointRobot:

@@ -9,6 +9,7 @@ an angle between vectors with its Jacobian; those two are here, in NumPy.
 
 from __future__ import annotations
 
+import importlib
 import math
 from types import ModuleType
 
@@ -29,11 +30,9 @@ def so3() -> ModuleType:
     """
     global _PINOCCHIO
     if _PINOCCHIO is None:
-        import pinocchio
+        from .. import robots  # noqa: F401 - first: without Pinocchio, MissingDependency
 
-        from .. import robots  # noqa: F401 - raises MissingDependency, naming the extra
-
-        _PINOCCHIO = pinocchio
+        _PINOCCHIO = importlib.import_module("pinocchio")
     return _PINOCCHIO
 
 
