@@ -14,6 +14,8 @@ Typical use::
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from .exceptions import FrameNotFound, MissingDependency, ModelError, StateError
 
 try:
@@ -26,6 +28,12 @@ except ImportError:  # pragma: no cover - exercised only without the extra
 from .fixed_base import EXAMPLE_ROBOT_TOOL_FRAMES, FixedBaseArm, load_example_robot
 from .model import RobotModel
 from .uvms import UVMS, UVMS_VARIANTS, load_uvms, matrix_to_rpy, rpy_to_matrix
+
+if TYPE_CHECKING:  # mypy checks that the robots are what the tasks read
+    from ..tasks.robot import Robot, VehicleRobot
+
+    def _conforms(arm: FixedBaseArm, uvms: UVMS) -> tuple[Robot, VehicleRobot]:
+        return arm, uvms
 
 __all__ = [
     "EXAMPLE_ROBOT_TOOL_FRAMES",
