@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -15,6 +16,7 @@ from .task import Category, EqualityTask, InequalityTask, VelocityTask, _vector
 
 __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
 
+_accumulate, _sum = np.add.accumulate, np.add.reduce
 _UNLIMITED = 1e10  # |limit| above this is "no limit" (Pinocchio stores +-DBL_MAX)
 
 
@@ -180,9 +182,10 @@ class ManipulabilityTask(InequalityTask):
         rows = self._ROWS[self.rows]
         Jr = J6[rows]
         U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
-        mu = float(np.prod(s))
+        values = s.tolist()
+        mu = math.prod(values)
         # coefficient of each singular value in d(prod s): the product of the others
-        if s[-1] > 1e-9 * s[0]:
+        if values[-1] > 1e-9 * values[0]:
             others = mu / s
         else:  # (near-)singular: no division by a vanishing singular value
             prefix = np.concatenate(([1.0], np.cumprod(s[:-1])))
@@ -190,21 +193,18 @@ class ManipulabilityTask(InequalityTask):
         G = (U * others) @ Vt  # (r, l)
 
         # dmu/dq_j = sum_{r,i} G[r, i] dJ[r, i]/dq_j with the chain Hessian; the triple
-        # products regroup it as w_j . sum_{i >= j} a_i + v_j . sum_{i < j} b_i, O(l):
+        # products regroup it as w_j . sum_{i >= j} a_i + v_j . sum_{i < j} b_i, O(l)
+        # (the ufuncs called directly: the ndarray methods cost a Python call each):
         Jv, Jw = J6[:3].T, J6[3:].T  # (l, 3): column i as row i
-        Gv = np.zeros_like(Jv)
-        Gw = np.zeros_like(Jw)
-        if rows.start == 0:
-            Gv = G[:3].T
-        if rows.stop == 6:
-            Gw = G[-3:].T
         l = Jv.shape[0]  # noqa: E741
+        Gv = G[:3].T if rows.start == 0 else np.zeros((l, 3))
+        Gw = G[-3:].T if rows.stop == 6 else np.zeros((l, 3))
         products = cross(np.concatenate((Jv, Jw, Gv)), np.concatenate((Gv, Gw, Jw)))
         a = products[:l] + products[l : 2 * l]  # from [w_j x v_i; w_j x w_i], j <= i
         b = products[2 * l :]  # from [w_i x v_j; 0], j > i
-        a_from_j = np.cumsum(a[::-1], axis=0)[::-1]  # sum over i >= j
-        b_before_j = np.cumsum(b, axis=0) - b  # sum over i < j
-        gradient = (Jw * a_from_j).sum(axis=1) + (Jv * b_before_j).sum(axis=1)
+        a_from_j = _accumulate(a[::-1], axis=0)[::-1]  # sum over i >= j
+        b_before_j = _accumulate(b, axis=0) - b  # sum over i < j
+        gradient = _sum(Jw * a_from_j + Jv * b_before_j, axis=1)
 
         J = np.zeros((1, robot.n))
         J[0, self._arm] = gradient
