@@ -171,25 +171,31 @@ def test_orientation_error_is_the_rotation_vector(robot):
     w_b = np.array([0.0, 0.0, -1.0])
     ydot = np.concatenate((np.zeros(l + 3), w_b))
     assert np.allclose(task.jacobian(robot) @ ydot, [0.0, 0.0, -1.0])
-    # the notes' form n n^T + N(theta), written out
+    # at a general error rho, the Jacobian is [n n^T + N(theta)] J_w, written out here
     rho = np.array([0.3, -1.1, 0.7])
     theta = np.linalg.norm(rho)
     n = rho / theta
     nx = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
     P = np.eye(3) - np.outer(n, n)
     N = theta / 2 * (1 / np.tan(theta / 2) * np.eye(3) - nx) @ P
-    L = tasks.geometry.rotation_vector_rate_matrix(rho)
-    assert np.allclose(L, np.outer(n, n) + N)
-    assert np.allclose(L, pin.Jlog3(pin.exp3(rho)).T)  # inverse left Jacobian of SO(3)
+    R = robot.vehicle_rotation
+    task.set_goal(pin.exp3(rho).T @ R)  # R goal^T = exp(rho)
+    rows = task.compute(robot)
+    assert np.allclose(rows.x, rho)
+    J_w = robot.frame_jacobian(robot.vehicle_frame)[3:]
+    assert np.allclose(rows.J, (np.outer(n, n) + N) @ J_w)
 
 
-def test_log3_near_zero_and_pi():
+def test_rotation_error_near_zero_and_pi(robot):
+    place(robot, roll=0.2, pitch=-0.1, yaw=0.7)
+    R = robot.frame_pose("tool")[0]
+    task = tasks.ToolOrientationTask(np.eye(3))
     rng = np.random.default_rng(0)
     for angle in [0.0, 1e-9, 1e-4, 0.5, 2.9, 3.05, np.pi - 1e-7]:
         axis = rng.standard_normal(3)
         axis /= np.linalg.norm(axis)
-        rho = tasks.geometry.log3(pin.exp3(axis * angle))
-        assert np.allclose(rho, axis * angle, atol=1e-8)
+        task.set_goal(pin.exp3(axis * angle).T @ R)
+        assert np.allclose(task.value(robot), axis * angle, atol=1e-8)
 
 
 def test_heading_error_wraps(robot):
@@ -467,3 +473,73 @@ def test_task_flags_must_be_bools(make):
         with pytest.raises(TaskError, match="must be True or False"):
             make(bad)
     make(np.bool_(False))
+
+
+# --- the robot protocol ------------------------------------------------------------------
+
+
+def test_import_of_tasks_loads_no_pinocchio():
+    import subprocess
+    import sys
+
+    code = "import sys, tpqp.tasks; print('pinocchio' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    # without Pinocchio, the first SO(3) use names the extra to install
+    code = (
+        "import sys; sys.modules['pinocchio'] = None\n"
+        "from tpqp.tasks.geometry import so3\n"
+        "try:\n    so3()\nexcept ImportError as e:\n    print(type(e).__name__, e)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.startswith("MissingDependency") and "'tpqp[robot]'" in out.stdout
+
+
+class _PointRobot:
+    """A robot of the Robot protocol without Pinocchio: one frame whose origin is q itself."""
+
+    model = object()
+    name = "point"
+    n = n_arm = 3
+    has_vehicle = False
+    joint_names = ("x", "y", "z")
+    joint_lower = np.full(3, -1.0)
+    joint_upper = np.full(3, 1.0)
+    tool_frame = "tool"
+
+    def __init__(self, q):
+        self._q = np.array(q, dtype=float)
+
+    @property
+    def q(self):
+        return self._q.copy()
+
+    @property
+    def arm_columns(self):
+        return slice(0, 3)
+
+    def frame_id(self, frame):
+        if frame not in ("tool", 0):
+            raise ModelError(f"no frame {frame!r}")
+        return 0
+
+    def frame_pose(self, frame):
+        return np.eye(3), self._q
+
+    def frame_jacobian(self, frame):
+        return np.vstack((np.eye(3), np.zeros((3, 3))))
+
+
+def test_tasks_read_any_object_of_the_robot_protocol():
+    robot = _PointRobot([0.2, -0.4, 0.9])
+    goal = np.array([0.5, 0.5, 0.5])
+    stack = tasks.PriorityStack(
+        [[tasks.JointLimitsTask(band=0.2)], [tasks.ToolPositionTask(goal, gain=2.0)]],
+        robot=robot,
+    )
+    levels = stack.build(robot).levels
+    # joint limits: z = 0.9 is inside the band of the upper limit 1.0: (1 + cos(pi/2)) / 2
+    assert levels[0].activation[2] == pytest.approx(0.5)
+    assert np.array_equal(levels[0].activation[:2], [0.0, 0.0])
+    assert np.array_equal(levels[1].J, np.eye(3))  # d(tool origin)/dq of this robot
+    assert np.allclose(levels[1].xdot, 2.0 * (goal - robot.q))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -11,14 +12,16 @@ from numpy.typing import ArrayLike, NDArray
 from .._util import check_vector
 from .exceptions import TaskError
 from .geometry import cross
+from .robot import Robot
 from .task import Category, EqualityTask, InequalityTask, VelocityTask
 
 __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTask"]
 
+_accumulate, _sum = np.add.accumulate, np.add.reduce
 _UNLIMITED = 1e10  # |limit| above this is "no limit" (Pinocchio stores +-DBL_MAX)
 
 
-def _joint_indices(task: Any, robot: Any, joints: Sequence[str] | None) -> NDArray[np.intp]:
+def _joint_indices(task: Any, robot: Robot, joints: Sequence[str] | None) -> NDArray[np.intp]:
     if joints is None:
         return np.arange(robot.n_arm)
     names = list(robot.joint_names)
@@ -81,7 +84,7 @@ class JointLimitsTask(InequalityTask):
         self.joints = None if joints is None else list(joints)
         self._joint_band = np.asarray(band, dtype=float)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         indices = _joint_indices(self, robot, self.joints)
         lower = np.asarray(robot.joint_lower)[indices]
         upper = np.asarray(robot.joint_upper)[indices]
@@ -108,7 +111,7 @@ class JointLimitsTask(InequalityTask):
         self._set_thresholds(self._indices.size)
         self._J = _selection(self._indices, robot.n)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return robot.q[self._indices], self._J
 
 
@@ -166,23 +169,24 @@ class ManipulabilityTask(InequalityTask):
         self.rows = rows
         self.frame = frame
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
         self._arm = robot.arm_columns
         self._check_rows(1)
 
-    def manipulability(self, robot: Any) -> float:
+    def manipulability(self, robot: Robot) -> float:
         """``mu`` at the robot's state."""
         return float(self.value(robot)[0])
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         J6 = robot.frame_jacobian(self._fid)[:, self._arm]
         rows = self._ROWS[self.rows]
         Jr = J6[rows]
         U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
-        mu = float(np.prod(s))
+        values = s.tolist()
+        mu = math.prod(values)
         # coefficient of each singular value in d(prod s): the product of the others
-        if s[-1] > 1e-9 * s[0]:
+        if values[-1] > 1e-9 * values[0]:
             others = mu / s
         else:  # (near-)singular: no division by a vanishing singular value
             prefix = np.concatenate(([1.0], np.cumprod(s[:-1])))
@@ -190,21 +194,18 @@ class ManipulabilityTask(InequalityTask):
         G = (U * others) @ Vt  # (r, l)
 
         # dmu/dq_j = sum_{r,i} G[r, i] dJ[r, i]/dq_j with the chain Hessian; the triple
-        # products regroup it as w_j . sum_{i >= j} a_i + v_j . sum_{i < j} b_i, O(l):
+        # products regroup it as w_j . sum_{i >= j} a_i + v_j . sum_{i < j} b_i, O(l)
+        # (the ufuncs called directly: the ndarray methods cost a Python call each):
         Jv, Jw = J6[:3].T, J6[3:].T  # (l, 3): column i as row i
-        Gv = np.zeros_like(Jv)
-        Gw = np.zeros_like(Jw)
-        if rows.start == 0:
-            Gv = G[:3].T
-        if rows.stop == 6:
-            Gw = G[-3:].T
         l = Jv.shape[0]  # noqa: E741
+        Gv = G[:3].T if rows.start == 0 else np.zeros((l, 3))
+        Gw = G[-3:].T if rows.stop == 6 else np.zeros((l, 3))
         products = cross(np.concatenate((Jv, Jw, Gv)), np.concatenate((Gv, Gw, Jw)))
         a = products[:l] + products[l : 2 * l]  # from [w_j x v_i; w_j x w_i], j <= i
         b = products[2 * l :]  # from [w_i x v_j; 0], j > i
-        a_from_j = np.cumsum(a[::-1], axis=0)[::-1]  # sum over i >= j
-        b_before_j = np.cumsum(b, axis=0) - b  # sum over i < j
-        gradient = (Jw * a_from_j).sum(axis=1) + (Jv * b_before_j).sum(axis=1)
+        a_from_j = _accumulate(a[::-1], axis=0)[::-1]  # sum over i >= j
+        b_before_j = _accumulate(b, axis=0) - b  # sum over i < j
+        gradient = _sum(Jw * a_from_j + Jv * b_before_j, axis=1)
 
         J = np.zeros((1, robot.n))
         J[0, self._arm] = gradient
@@ -240,7 +241,7 @@ class ArmShapeTask(EqualityTask):
         self.target = check_vector(preferred, "preferred", self._label(), size, error=TaskError)
         self._bound_model = None
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._indices = _joint_indices(self, robot, self.joints)
         if self.target.shape[0] != self._indices.size:
             raise TaskError(
@@ -249,7 +250,7 @@ class ArmShapeTask(EqualityTask):
             )
         self._J = _selection(self._indices, robot.n)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return robot.q[self._indices], self._J
 
 
@@ -267,8 +268,8 @@ class ArmFixedTask(VelocityTask):
     default_category = Category.CONSTRAINT
     default_name = "arm fixed"
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._J = _selection(np.arange(robot.n_arm), robot.n)
 
-    def _velocity_jacobian(self, robot: Any) -> NDArray[np.float64]:
+    def _velocity_jacobian(self, robot: Robot) -> NDArray[np.float64]:
         return self._J
