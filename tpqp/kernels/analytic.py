@@ -249,49 +249,39 @@ def tp_cascade(
 
 
 @njit(cache=True)
-def _icat_map(s, damped, reg_threshold, reg_max, tol):  # pragma: no cover - compiled
-    """iCAT's spectral map of ascending eigenvalues ``s`` (``ICAT._map``)."""
-    cut = _DAMPED_ZERO if damped else tol
-    high = max(reg_threshold, cut)
-    f = np.empty(s.size)
-    for i in range(s.size):
-        si = s[i]
-        if si > high:
-            f[i] = 1.0 / si
-        elif damped:
-            denom = si * si + _bell(si, reg_threshold, reg_max)
-            f[i] = si / denom if si > _DAMPED_ZERO else 0.0
-        else:
-            denom = si + _bell(si, reg_threshold, reg_max)
-            f[i] = 1.0 / denom if denom > tol else 0.0
-    return f
-
-
-@njit(cache=True)
-def symmetric_eigh(A):  # pragma: no cover - compiled
-    """Eigen decomposition of a small symmetric matrix: ``A = V diag(d) V^T``.
+def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
+    """Eigen decomposition of the leading ``n x n`` block of a small symmetric ``A``.
 
     Householder tridiagonalization and the implicit QL iteration (tred2 and
     tql2 of EISPACK, in the form of the public-domain JAMA library), written
     as loops: for the 1-30 sized matrices of a cascade this is 2-3x faster
     than LAPACK's ``dsyevd``, whose time there goes into BLAS calls of a
-    few elements. Backward stable like LAPACK's.
+    few elements. Backward stable like LAPACK's. The eigenvectors are kept
+    as the *rows* of ``Z`` (JAMA keeps them as columns): the plane rotations
+    of the QL sweeps then update two contiguous rows, which vectorizes.
+
+    Args:
+        A: symmetric, its leading ``n x n`` block is read (not modified).
+        n: size of the block.
+        d: out, eigenvalues ascending in ``d[:n]``.
+        Z: out, ``Z[j, :n]`` the unit eigenvector of ``d[j]``.
+        e: workspace, at least ``n`` entries.
 
     Returns:
-        ``d`` ascending, shape (n,); ``V`` orthonormal columns, shape (n, n);
-        and False if an eigenvalue took more than 60 QL iterations (the
-        caller then falls back to ``np.linalg.eigh``).
+        False if an eigenvalue took more than 60 QL iterations (the caller
+        then falls back to ``np.linalg.eigh``).
     """
-    n = A.shape[0]
-    V = A.copy()
-    d = np.empty(n)
-    e = np.zeros(n)
+    for i in range(n):
+        e[i] = 0.0
+        for j in range(n):
+            Z[i, j] = A[j, i]
     if n == 1:
         d[0] = A[0, 0]
-        V[0, 0] = 1.0
-        return d, V, True
+        Z[0, 0] = 1.0
+        return True
+    # tred2, with V[a, b] stored as Z[b, a]
     for j in range(n):
-        d[j] = V[n - 1, j]
+        d[j] = Z[j, n - 1]
     for i in range(n - 1, 0, -1):
         scale = 0.0
         h = 0.0
@@ -300,9 +290,9 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
         if scale == 0.0:
             e[i] = d[i - 1]
             for j in range(i):
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
-                V[j, i] = 0.0
+                d[j] = Z[j, i - 1]
+                Z[j, i] = 0.0
+                Z[i, j] = 0.0
         else:
             for k in range(i):
                 d[k] /= scale
@@ -318,11 +308,11 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                 e[j] = 0.0
             for j in range(i):
                 f = d[j]
-                V[j, i] = f
-                g = e[j] + V[j, j] * f
+                Z[i, j] = f
+                g = e[j] + Z[j, j] * f
                 for k in range(j + 1, i):
-                    g += V[k, j] * d[k]
-                    e[k] += V[k, j] * f
+                    g += Z[j, k] * d[k]
+                    e[k] += Z[j, k] * f
                 e[j] = g
             f = 0.0
             for j in range(i):
@@ -335,29 +325,29 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                 f = d[j]
                 g = e[j]
                 for k in range(j, i):
-                    V[k, j] -= f * e[k] + g * d[k]
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
+                    Z[j, k] -= f * e[k] + g * d[k]
+                d[j] = Z[j, i - 1]
+                Z[j, i] = 0.0
         d[i] = h
     for i in range(n - 1):
-        V[n - 1, i] = V[i, i]
-        V[i, i] = 1.0
+        Z[i, n - 1] = Z[i, i]
+        Z[i, i] = 1.0
         h = d[i + 1]
         if h != 0.0:
             for k in range(i + 1):
-                d[k] = V[k, i + 1] / h
+                d[k] = Z[i + 1, k] / h
             for j in range(i + 1):
                 g = 0.0
                 for k in range(i + 1):
-                    g += V[k, i + 1] * V[k, j]
+                    g += Z[i + 1, k] * Z[j, k]
                 for k in range(i + 1):
-                    V[k, j] -= g * d[k]
+                    Z[j, k] -= g * d[k]
         for k in range(i + 1):
-            V[k, i + 1] = 0.0
+            Z[i + 1, k] = 0.0
     for j in range(n):
-        d[j] = V[n - 1, j]
-        V[n - 1, j] = 0.0
-    V[n - 1, n - 1] = 1.0
+        d[j] = Z[j, n - 1]
+        Z[j, n - 1] = 0.0
+    Z[n - 1, n - 1] = 1.0
     e[0] = 0.0
     # tql2
     for i in range(1, n):
@@ -378,7 +368,7 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
             while True:
                 it += 1
                 if it > 60:
-                    return d, V, False
+                    return False
                 g = d[lo]
                 p = (d[lo + 1] - g) / (2.0 * e[lo])
                 r = np.hypot(p, 1.0)
@@ -411,9 +401,9 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                     p = c * d[i] - s * g
                     d[i + 1] = h + s * (c * g + s * d[i])
                     for k in range(n):
-                        h = V[k, i + 1]
-                        V[k, i + 1] = s * V[k, i] + c * h
-                        V[k, i] = c * V[k, i] - s * h
+                        h = Z[i + 1, k]
+                        Z[i + 1, k] = s * Z[i, k] + c * h
+                        Z[i, k] = c * Z[i, k] - s * h
                 p = -s * s2 * c3 * el1 * e[lo] / dl1
                 e[lo] = s * p
                 d[lo] = c * p
@@ -432,23 +422,88 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
             d[k] = d[i]
             d[i] = p
             for j in range(n):
-                p = V[j, i]
-                V[j, i] = V[j, k]
-                V[j, k] = p
-    return d, V, True
+                p = Z[i, j]
+                Z[i, j] = Z[k, j]
+                Z[k, j] = p
+    return True
 
 
 @njit(cache=True)
-def _eigh(M):  # pragma: no cover - compiled
-    """Eigen decomposition of a symmetric PSD ``M``, eigenvalues ascending, clipped at 0."""
-    s, V, ok = symmetric_eigh(M)
-    if not ok:
-        s, V_lapack = np.linalg.eigh(M)
-        V = np.ascontiguousarray(V_lapack)  # LAPACK's is F-ordered: keep one layout
-    for i in range(s.size):
-        if s[i] < 0.0:
-            s[i] = 0.0
-    return s, V
+def symmetric_eigh(A):  # pragma: no cover - compiled
+    """``A = V diag(d) V^T`` of a small symmetric ``A`` (:func:`eigh_rows`, columns out).
+
+    Returns:
+        ``d`` ascending, shape (n,); ``V`` orthonormal columns, shape (n, n),
+        C-contiguous; and False if the QL iteration did not converge.
+    """
+    n = A.shape[0]
+    d = np.empty(n)
+    Z = np.empty((n, n))
+    ok = eigh_rows(A, n, d, Z, np.empty(n))
+    return d, np.ascontiguousarray(Z.T), ok
+
+
+@njit(cache=True)
+def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
+    """:func:`eigh_rows` of a symmetric PSD block, LAPACK if it fails, eigenvalues clipped at 0."""
+    if not eigh_rows(A, n, d, Z, e):
+        s, V = np.linalg.eigh(np.ascontiguousarray(A[:n, :n]))
+        for i in range(n):
+            d[i] = s[i]
+            for j in range(n):
+                Z[i, j] = V[j, i]
+    for i in range(n):
+        if d[i] < 0.0:
+            d[i] = 0.0
+
+
+@njit(cache=True)
+def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma: no cover
+    """iCAT's spectral map of ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
+    cut = _DAMPED_ZERO if damped else tol
+    high = max(reg_threshold, cut)
+    for i in range(count):
+        si = s[i]
+        if si > high:
+            f[i] = 1.0 / si
+        elif damped:
+            denom = si * si + _bell(si, reg_threshold, reg_max)
+            f[i] = si / denom if si > _DAMPED_ZERO else 0.0
+        else:
+            denom = si + _bell(si, reg_threshold, reg_max)
+            f[i] = 1.0 / denom if denom > tol else 0.0
+
+
+@njit(cache=True)
+def _cholesky_into(A, m, shift, L):  # pragma: no cover - compiled
+    """Lower Cholesky factor of ``A[:m, :m] - shift I`` into ``L``; False if not PD."""
+    for j in range(m):
+        d = A[j, j] - shift
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / d
+    return True
+
+
+@njit(cache=True)
+def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
+    """The fast-path test and factor: True and ``LG LG^T = G`` if ``G - shift I`` is PD."""
+    trace = 0.0
+    for i in range(m):
+        trace += G[i, i]
+    if not (_GRAM_MIN < trace < _GRAM_MAX):
+        return False
+    if not _cholesky_into(G, m, shift, LG):
+        return False
+    return _cholesky_into(G, m, 0.0, LG)
 
 
 @njit(cache=True)
@@ -461,102 +516,257 @@ def icat_cascade(
     ``Y Y^T = U S U^T`` of ``Y = A^{1/2} X``; ``W = X T`` while ``Q = I``,
     else ``W = X V f(S_2) V^T X^T A^2`` with ``M = X^T A X + eta (I-Q)^T (I-Q)
     = V S_2 V^T``.
+
+    Every matrix lives in a buffer allocated once per call (sized by the
+    largest level) and every product is a loop over its leading block: at
+    n = 6..30 an allocation or a BLAS call costs more than the arithmetic.
+    ``T`` is kept transposed (``Tt``, m x n) and eigenvectors as rows, so
+    that the inner loops run along contiguous rows. Where the fast path
+    holds for ``M``, ``W = H^T H A^2`` with ``H = L^{-1} X^T`` and
+    ``L L^T = M`` (one triangular solve).
     """
     L = offsets.size - 1
     rho = np.zeros(n)
     rho_prefix = np.zeros(n)
-    Q = np.eye(n)
-    identity = True
     ranks = np.zeros(L, np.int64)
+    mmax = 1
+    for k in range(L):
+        mmax = max(mmax, offsets[k + 1] - offsets[k])
+    big = max(mmax, n)
+    Q = np.eye(n)
+    X = np.empty((mmax, n))
+    Y = np.empty((mmax, n))
+    Tt = np.empty((mmax, n))
+    B = np.empty((mmax, n))
+    G = np.empty((mmax, mmax))
+    LG = np.empty((mmax, mmax))
+    W = np.empty((mmax, mmax))
+    M = np.empty((n, n))
+    IQ = np.empty((n, n))
+    H = np.empty((n, mmax))
+    QT = np.empty((n, mmax))
+    Z = np.empty((big, big))
+    d = np.empty(big)
+    e = np.empty(big)
+    f = np.empty(big)
+    a32 = np.empty(mmax)
+    err = np.empty(mmax)
+    u = np.empty(mmax)
+    v = np.empty(n)
+    identity = True
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
-        r0, r1 = offsets[k], offsets[k + 1]
-        m = r1 - r0
-        a = act[r0:r1]
-        if m == 0 or not (a != 0.0).any():
-            continue
-        Jk = J[r0:r1]
-        X = Jk.copy() if identity else mm(Jk, Q)
-        sqrt_a = np.sqrt(a)
-        Y = np.empty((m, n))
+        r0 = offsets[k]
+        m = offsets[k + 1] - r0
+        on = False
         for i in range(m):
-            Y[i] = sqrt_a[i] * X[i]
-        G = mm(Y, Y.T)
+            if act[r0 + i] != 0.0:
+                on = True
+        if not on:
+            continue
+        # X = J_k Q, Y = A^{1/2} X, scale = ||J_k||_F^2
         scale = 0.0
-        for v in Jk.ravel():
-            scale += v * v
+        for i in range(m):
+            Ji = J[r0 + i]
+            for q in range(n):
+                scale += Ji[q] * Ji[q]
+            if identity:
+                for q in range(n):
+                    X[i, q] = Ji[q]
+            else:
+                for q in range(n):
+                    X[i, q] = 0.0
+                for p in range(n):
+                    c = Ji[p]
+                    if c != 0.0:
+                        for q in range(n):
+                            X[i, q] += c * Q[p, q]
+            ai = act[r0 + i]
+            sa = np.sqrt(ai)
+            a32[i] = ai * sa
+            for q in range(n):
+                Y[i, q] = sa * X[i, q]
+        for i in range(m):
+            for j in range(i + 1):
+                t = 0.0
+                for q in range(n):
+                    t += Y[i, q] * Y[j, q]
+                G[i, j] = t
+                G[j, i] = t
         tol = max(m, n) * _EPS * scale
         high = max(reg_threshold, _DAMPED_ZERO if damped else tol)
+        trace = 0.0
+        for i in range(m):
+            trace += G[i, i]
         # Fast path: every eigenvalue of G above the map's threshold, where
-        # f(s) = 1 / s: T = Y^T G^{-1} A^{3/2}, a Cholesky solve.
-        trace = _trace(G)
-        fast = False
-        if _GRAM_MIN < trace < _GRAM_MAX:
-            _, fast = cholesky(G, max(high, ICAT_FAST_RATIO * trace))
-        if fast:
-            LG, _ = cholesky(G, 0.0)
-            A32 = np.zeros((m, m))
+        # f(s) = 1 / s: T^T = A^{3/2} G^{-1} Y, a Cholesky solve.
+        if _gram_fast(G, m, max(high, ICAT_FAST_RATIO * trace), LG):
             for i in range(m):
-                A32[i, i] = a[i] * sqrt_a[i]
-            T = mm(Y.T, cho_solve(LG, A32))
+                for q in range(n):
+                    t = Y[i, q]
+                    for j in range(i):
+                        t -= LG[i, j] * B[j, q]
+                    B[i, q] = t / LG[i, i]
+            for i in range(m - 1, -1, -1):
+                for q in range(n):
+                    t = B[i, q]
+                    for j in range(i + 1, m):
+                        t -= LG[j, i] * B[j, q]
+                    B[i, q] = t / LG[i, i]
+            for i in range(m):
+                for q in range(n):
+                    Tt[i, q] = a32[i] * B[i, q]
             ranks[k] = m
         else:
-            s, U = _eigh(G)
-            f = _icat_map(s, damped, reg_threshold, reg_max, tol)
+            _eigh_psd(G, m, d, Z, e)  # rows of Z: U^T
+            _icat_map_into(d, m, damped, reg_threshold, reg_max, tol, f)
             small = 0
             for i in range(m):
-                if s[i] <= tol:
+                if d[i] <= tol:
                     small += 1
             ranks[k] = m - small
-            YU = mm(Y.T, U)
+            # B = f(S) U^T Y, then T^T = A^{3/2} U B
             for j in range(m):
-                YU[:, j] *= f[j]
-            UA = np.empty((m, m))
+                for q in range(n):
+                    B[j, q] = 0.0
+                for i in range(m):
+                    c = Z[j, i]
+                    for q in range(n):
+                        B[j, q] += c * Y[i, q]
+                for q in range(n):
+                    B[j, q] *= f[j]
+            for i in range(m):
+                for q in range(n):
+                    Tt[i, q] = 0.0
+                for j in range(m):
+                    c = Z[j, i]
+                    for q in range(n):
+                        Tt[i, q] += c * B[j, q]
+                for q in range(n):
+                    Tt[i, q] *= a32[i]
+        if identity:
             for i in range(m):
                 for j in range(m):
-                    UA[i, j] = U[j, i] * (a[j] * sqrt_a[j])
-            T = mm(YU, UA)  # X^{#,A,I}, shape (n, m)
-        if identity:
-            W = mm(X, T)
+                    t = 0.0
+                    for q in range(n):
+                        t += X[i, q] * Tt[j, q]
+                    W[i, j] = t
         else:
-            IQ = -Q
-            for i in range(n):
-                IQ[i, i] += 1.0
-            AX = np.empty((m, n))
+            # M = X^T A X + eta (I - Q)^T (I - Q), lower triangle mirrored
+            for p in range(n):
+                for q in range(n):
+                    IQ[p, q] = -Q[p, q]
+                IQ[p, p] += 1.0
+            for p in range(n):
+                for q in range(n):
+                    M[p, q] = 0.0
+            for r in range(n):
+                for p in range(n):
+                    c = IQ[r, p]
+                    if c != 0.0:
+                        for q in range(p + 1):
+                            M[p, q] += c * IQ[r, q]
+            for p in range(n):
+                for q in range(p + 1):
+                    M[p, q] *= eta
             for i in range(m):
-                AX[i] = a[i] * X[i]
-            M = mm(X.T, AX) + eta * mm(IQ.T, IQ)
+                ai = act[r0 + i]
+                for p in range(n):
+                    c = ai * X[i, p]
+                    for q in range(p + 1):
+                        M[p, q] += c * X[i, q]
+            trace = 0.0
+            for p in range(n):
+                trace += M[p, p]
+                for q in range(p):
+                    M[q, p] = M[p, q]
             # the same fast path for M (trace(M) >= s_max bounds its zero cut)
-            trace = _trace(M)
             cut = _DAMPED_ZERO if damped else n * _EPS * max(scale, trace)
-            fast = False
-            if _GRAM_MIN < trace < _GRAM_MAX:
-                _, fast = cholesky(M, max(reg_threshold, cut, ICAT_FAST_RATIO * trace))
-            if fast:
-                LM, _ = cholesky(M, 0.0)
-                XA = np.empty((n, m))
-                for i in range(n):
+            if _gram_fast(M, n, max(reg_threshold, cut, ICAT_FAST_RATIO * trace), Z):
+                # H = L^{-1} X^T (L = Z's lower triangle), W = H^T H A^2
+                for p in range(n):
+                    for i in range(m):
+                        t = X[i, p]
+                        for q in range(p):
+                            t -= Z[p, q] * H[q, i]
+                        H[p, i] = t / Z[p, p]
+                for i in range(m):
                     for j in range(m):
-                        XA[i, j] = X[j, i] * (a[j] * a[j])
-                W = mm(X, cho_solve(LM, XA))
+                        t = 0.0
+                        for p in range(n):
+                            t += H[p, i] * H[p, j]
+                        aj = act[r0 + j]
+                        W[i, j] = t * (aj * aj)
             else:
-                s2, V = _eigh(M)
-                tol2 = n * _EPS * max(scale, s2[-1])
-                f2 = _icat_map(s2, damped, reg_threshold, reg_max, tol2)
-                XV = mm(X, V)
-                XVf = XV.copy()
-                for j in range(n):
-                    XVf[:, j] *= f2[j]
-                XVa = np.empty((n, m))
-                for i in range(n):
+                _eigh_psd(M, n, d, Z, e)  # rows of Z: V^T
+                tol2 = n * _EPS * max(scale, d[n - 1])
+                _icat_map_into(d, n, damped, reg_threshold, reg_max, tol2, f)
+                # B = X V, W = B f(S_2) B^T A^2
+                for i in range(m):
+                    for p in range(n):
+                        t = 0.0
+                        for q in range(n):
+                            t += X[i, q] * Z[p, q]
+                        B[i, p] = t
+                for i in range(m):
                     for j in range(m):
-                        XVa[i, j] = XV[j, i] * (a[j] * a[j])
-                W = mm(XVf, XVa)
-        error = xdot[r0:r1] - mv(Jk, rho)
-        QT = T if identity else mm(Q, T)
-        rho = rho + mv(QT, mv(W, error))
-        Q = Q - mm(QT, X)
+                        t = 0.0
+                        for p in range(n):
+                            t += B[i, p] * f[p] * B[j, p]
+                        aj = act[r0 + j]
+                        W[i, j] = t * (aj * aj)
+        # error, u = W error, v = T u
+        for i in range(m):
+            t = xdot[r0 + i]
+            Ji = J[r0 + i]
+            for q in range(n):
+                t -= Ji[q] * rho[q]
+            err[i] = t
+        for i in range(m):
+            t = 0.0
+            for j in range(m):
+                t += W[i, j] * err[j]
+            u[i] = t
+        for q in range(n):
+            v[q] = 0.0
+        for j in range(m):
+            c = u[j]
+            for q in range(n):
+                v[q] += c * Tt[j, q]
+        if identity:
+            # rho += T u, Q = I - T X
+            for q in range(n):
+                rho[q] += v[q]
+            for p in range(n):
+                for q in range(n):
+                    Q[p, q] = 0.0
+                Q[p, p] = 1.0
+            for j in range(m):
+                for p in range(n):
+                    c = Tt[j, p]
+                    if c != 0.0:
+                        for q in range(n):
+                            Q[p, q] -= c * X[j, q]
+        else:
+            # rho += Q T u, Q -= (Q T) X
+            for p in range(n):
+                t = 0.0
+                for q in range(n):
+                    t += Q[p, q] * v[q]
+                rho[p] += t
+            for p in range(n):
+                for j in range(m):
+                    t = 0.0
+                    for q in range(n):
+                        t += Q[p, q] * Tt[j, q]
+                    QT[p, j] = t
+            for p in range(n):
+                for j in range(m):
+                    c = QT[p, j]
+                    if c != 0.0:
+                        for q in range(n):
+                            Q[p, q] -= c * X[j, q]
         identity = False
     if prefix >= L:
         rho_prefix[:] = rho
