@@ -198,3 +198,81 @@ def test_warmup_loads_the_kernel(name):
     assert "tpqp.kernels.analytic" in sys.modules
     levels = [Level(np.eye(3), [1.0, -2.0, 0.5])]
     np.testing.assert_allclose(solver.solve(levels).ydot, [1.0, -2.0, 0.5], atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["tp", "icat"])
+def test_solver_hot_path_equals_numpy_backend(name):
+    """``Solver.solve`` (packing into reused buffers, one kernel call) vs the numpy backend."""
+    fast = tpqp.Solver(name, on_failure="return")
+    ref = tpqp.Solver(name, kernel="numpy", on_failure="return")
+    for levels in STACKS[::3]:
+        got, want = fast.solve(levels), ref.solve(levels)
+        assert got.status is want.status
+        scale = max(1.0, float(np.abs(want.ydot).max()))
+        assert np.abs(got.ydot - want.ydot).max() <= 1e-10 * scale
+        assert got.ranks == want.ranks
+    assert len(fast.backend._buffers) > 1  # the stacks came in several shapes
+
+
+@pytest.mark.parametrize("name", ["tp", "icat"])
+def test_reused_buffers_never_leak_a_previous_solve(name):
+    """Stacks of different shapes, and of one shape split differently, through one solver.
+
+    Each answer must be the one a fresh solver gives (bit for bit: same
+    kernel, same inputs), whatever was solved before; an answer already
+    returned must not change when the next solve reuses the buffers.
+    """
+    rng = np.random.default_rng(5)
+
+    def make(rows, n, big=False):
+        levels = []
+        for m in rows:
+            J = rng.standard_normal((m, n)) * (1e160 if big else 1.0)
+            levels.append(Level(J, rng.uniform(-1, 1, m), activation=rng.uniform(0.1, 1, m)))
+        return levels
+
+    stacks = [
+        make((2, 3), 6),
+        make((3, 2), 6),  # same total rows, other split: other offsets
+        make((2, 3), 6),
+        make((4, 0, 1), 9),
+        make((2, 3), 9),  # same rows as the first, other n
+        make((2, 3), 6, big=True),  # icat refuses it (entries too large), tp solves it
+        make((2, 3), 6),
+    ]
+    solver = tpqp.Solver(name, on_failure="return")
+    answers = []
+    for levels in stacks * 2:
+        got = solver.solve(levels)
+        fresh = tpqp.Solver(name, on_failure="return").solve(levels)
+        assert got.status is fresh.status
+        np.testing.assert_array_equal(got.ydot, fresh.ydot)
+        assert got.ranks == fresh.ranks
+        answers.append((got, got.ydot.copy()))
+    for got, copy in answers:
+        np.testing.assert_array_equal(got.ydot, copy)
+    refused = answers[5][0]
+    assert (refused.status is tpqp.Status.FAILED) == (name == "icat")
+
+
+@pytest.mark.parametrize("n", [1, 2, 6, 13, 30])
+def test_symmetric_eigh_against_lapack(n):
+    """The compiled eigen solver: eigenvalues as LAPACK's, ``V diag(d) V^T = A``, V orthonormal."""
+    kernels = pytest.importorskip("tpqp.kernels.analytic")
+    rng = np.random.default_rng(n)
+    for trial in range(60):
+        rank = int(rng.integers(0, n + 1))
+        X = rng.standard_normal((rank, n))
+        A = X.T @ X
+        if trial % 4 == 1:  # repeated eigenvalues
+            V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+            A = (V * rng.choice([0.0, 1.0, 2.0], n)) @ V.T
+        # tiny and huge scales, the entries kept normal numbers (a subnormal
+        # entry carries fewer than 53 bits: no relative accuracy to check)
+        A = (A + A.T) * (0.5 * [1.0, 1e-200, 1e150, 1e-6][trial % 4])
+        d, V, ok = kernels.symmetric_eigh(A)
+        assert ok
+        size = max(float(np.abs(A).max()), 1e-308)
+        np.testing.assert_allclose(d, np.linalg.eigvalsh(A), rtol=0, atol=1e-13 * n * size)
+        assert np.abs((V * d) @ V.T - A).max() <= 1e-13 * n * size
+        assert np.abs(V.T @ V - np.eye(n)).max() <= 1e-13 * n

@@ -28,6 +28,7 @@ unless ``kernel="numpy"``; hard levels are enforced as described in
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -92,9 +93,13 @@ class ICAT(AnalyticCascade):
         self.eta = self.number("eta")
         _check_reg(self.reg_threshold, self.reg_max, self.eta)
         self.check_common()
+        self._parameters = (self.form == "damped", self.reg_threshold, self.reg_max, self.eta)
+
+    def _entry_limit(self, size: int) -> float:
+        return ICAT_MAX_ENTRY / math.sqrt(max(size, 1))
 
     def _precheck(self, J: np.ndarray, levels: Sequence[Level]) -> tuple[int, str] | None:
-        limit = ICAT_MAX_ENTRY / np.sqrt(max(J.size, 1))
+        limit = self._entry_limit(J.size)
         if J.size == 0 or (J.max() <= limit and J.min() >= -limit):
             return None
         big = float(np.abs(J).max())
@@ -170,11 +175,8 @@ class ICAT(AnalyticCascade):
             rho_prefix = rho
         return rho, rho_prefix, ranks
 
-    def _cascade_numba(self, J, xdot, act, offsets, n, prefix):
-        return compiled().icat_cascade(
-            J, xdot, act, offsets, n, self.form == "damped", self.reg_threshold,
-            self.reg_max, self.eta, prefix,
-        )  # fmt: skip
+    def _kernel(self, J, xdot, act, offsets, n, prefix, limit):
+        return compiled().icat_cascade(J, xdot, act, offsets, n, *self._parameters, prefix, limit)
 
 
 register_backend(

@@ -18,6 +18,7 @@ and the analytic backends' treatment of hard levels.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +31,7 @@ from ..linalg import frobenius_norm, raised_cosine
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
 
-__all__ = ["AnalyticCascade", "TaskPriority", "HARD_BACKENDS", "pack", "compiled"]
+__all__ = ["AnalyticCascade", "TaskPriority", "HARD_BACKENDS", "PackBuffers", "pack", "compiled"]
 
 #: Backends that enforce general hard levels (named in the analytic backends' errors).
 HARD_BACKENDS = "hqp-*, daqp-hier or weighted-*"
@@ -55,6 +56,39 @@ class HardPlan:
     cascade: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
     prefix: int
     ineq: list[tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+
+
+#: Packing buffers an analytic backend keeps, one set per stack shape.
+MAX_SHAPES = 16
+
+
+class PackBuffers:
+    """Arrays the levels of one stack shape are packed into, reused across solves.
+
+    Every solve overwrites all of them (``np.concatenate(..., out=...)``
+    checks the shapes), so no value of a previous solve survives into the
+    next; a backend instance that packs into them must not be shared
+    between threads while it solves.
+
+    Attributes:
+        J: the stacked Jacobians, shape (R, n).
+        vectors: ``xdot`` then the activations, shape (2 R,).
+        xdot: view of the first half of ``vectors``, shape (R,).
+        act: view of the second half, shape (R,).
+        offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, int64.
+        limit: the largest ``|J_ij|`` the backend accepts for this shape.
+    """
+
+    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit")
+
+    def __init__(self, n: int, rows: Sequence[int], limit: float) -> None:
+        R = int(sum(rows))
+        self.J = np.empty((R, n))
+        self.vectors = np.empty(2 * R)
+        self.xdot = self.vectors[:R]
+        self.act = self.vectors[R:]
+        self.offsets = np.concatenate([[0], np.cumsum(rows, dtype=np.int64)]).astype(np.int64)
+        self.limit = limit
 
 
 class AnalyticCascade(Backend):
@@ -114,6 +148,7 @@ class AnalyticCascade(Backend):
         """Validate the options shared by the analytic cascades."""
         self.kernel = self.choice("kernel", ("numba", "numpy"))
         self.hard_tol = self.number("hard_tol", strict=True)
+        self._buffers: dict[tuple[int, ...], PackBuffers] = {}
 
     # --- to be provided by the cascade ----------------------------------------
 
@@ -122,14 +157,26 @@ class AnalyticCascade(Backend):
     ) -> tuple[NDArray, NDArray, NDArray]:
         raise NotImplementedError
 
-    def _cascade_numba(
-        self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
-    ) -> tuple[NDArray, NDArray, NDArray]:
+    def _kernel(
+        self,
+        J: NDArray,
+        xdot: NDArray,
+        act: NDArray,
+        offsets: NDArray,
+        n: int,
+        prefix: int,
+        limit: float,
+    ) -> NDArray[np.float64]:
+        """The compiled kernel's raw output (see :mod:`tpqp.kernels.analytic`)."""
         raise NotImplementedError
 
     def _precheck(self, J: NDArray, levels: Sequence[Level]) -> tuple[int, str] | None:
         """Level and reason the cascade cannot run on the packed ``J`` (None: it can)."""
         return None
+
+    def _entry_limit(self, size: int) -> float:
+        """Largest ``|J_ij|`` :meth:`_precheck` accepts in a packed ``J`` of ``size`` entries."""
+        return math.inf
 
     # --- shared machinery -------------------------------------------------------
 
@@ -148,6 +195,13 @@ class AnalyticCascade(Backend):
             J = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
             self._cascade_numba(J, np.ones(3), np.ones(3), np.array([0, 2, 3]), n, 1)
 
+    def _cascade_numba(
+        self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """The compiled loop on packed levels, same contract as :meth:`_cascade_numpy`."""
+        out = self._kernel(J, xdot, act, offsets, n, prefix, math.inf)
+        return compiled().split_output(out, n, offsets.size - 1)
+
     def _run(
         self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
     ) -> tuple[NDArray, NDArray, NDArray]:
@@ -156,8 +210,11 @@ class AnalyticCascade(Backend):
         return self._cascade_numpy(J, xdot, act, offsets, n, prefix)
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
-        if any(level.hard for level in levels):
-            return self._solve_hard(levels, n)
+        for level in levels:
+            if level.hard:
+                return self._solve_hard(levels, n)
+        if self.kernel == "numba":
+            return self._solve_compiled(levels, n)
         J, xdot, act, offsets = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
         refused = self._precheck(J, levels)
         if refused is not None:
@@ -169,6 +226,48 @@ class AnalyticCascade(Backend):
         return Solution(
             ydot=rho, backend=self.name, options=dict(self.options), ranks=ranks.tolist()
         )
+
+    def _solve_compiled(self, levels: Sequence[Level], n: int) -> Solution:
+        """The hot path of a soft hierarchy: pack into reused buffers, one kernel call.
+
+        The levels were validated when they were built (``Level``) and by
+        :class:`~tpqp.Solver` (one ``n``): nothing is checked again here
+        but the kernel's entry limit, which the kernel tests itself
+        (:meth:`_precheck` then only words the refusal).
+        """
+        key = (n, *[lv.m for lv in levels])
+        buffers = self._buffers.get(key)
+        if buffers is None:
+            buffers = self._new_buffers(key)
+        np.concatenate([lv.J for lv in levels], out=buffers.J)
+        np.concatenate(
+            [lv.xdot for lv in levels] + [lv.activation for lv in levels], out=buffers.vectors
+        )
+        L = len(levels)
+        try:
+            out = self._kernel(
+                buffers.J, buffers.xdot, buffers.act, buffers.offsets, n, L, buffers.limit
+            )
+        except np.linalg.LinAlgError as exc:  # LAPACK did not converge
+            return self._failure(levels, n, Status.FAILED, f"LAPACK: {exc}")
+        if out[-1] > buffers.limit:
+            refused = self._precheck(buffers.J, levels)
+            if refused is not None:
+                return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
+        return Solution(
+            ydot=out[:n],
+            backend=self.name,
+            options=dict(self.options),
+            ranks=out[2 * n : 2 * n + L].astype(np.int64).tolist(),
+        )
+
+    def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
+        if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
+            self._buffers.clear()
+        n, rows = key[0], key[1:]
+        buffers = PackBuffers(n, rows, self._entry_limit(sum(rows) * n))
+        self._buffers[key] = buffers
+        return buffers
 
     def _failure(
         self,
@@ -389,6 +488,9 @@ class TaskPriority(AnalyticCascade):
         self.reg_threshold = self.number("reg_threshold", strict=True)
         self.reg_max = self.number("reg_max")
         self.check_common()
+        # FORM_EXACT, FORM_DLS, FORM_SVD and the numbers, in the kernel's order
+        form = ("exact", "dls", "svd").index(self.form)
+        self._parameters = (form, self.rtol, self.damping, self.reg_threshold, self.reg_max)
 
     def _inverse_spectrum(self, s: np.ndarray, tol: float) -> np.ndarray:
         """Map singular values of ``W`` to those of ``W^#`` (0 at or below tol)."""
@@ -431,13 +533,8 @@ class TaskPriority(AnalyticCascade):
             rho_prefix = rho
         return rho, rho_prefix, ranks
 
-    def _cascade_numba(self, J, xdot, act, offsets, n, prefix):
-        kernels = compiled()
-        form = ("exact", "dls", "svd").index(self.form)  # FORM_EXACT, FORM_DLS, FORM_SVD
-        return kernels.tp_cascade(
-            J, xdot, act, offsets, n, form, self.rtol, self.damping,
-            self.reg_threshold, self.reg_max, prefix,
-        )  # fmt: skip
+    def _kernel(self, J, xdot, act, offsets, n, prefix, limit):
+        return compiled().tp_cascade(J, xdot, act, offsets, n, *self._parameters, prefix, limit)
 
 
 register_backend(

@@ -1,7 +1,8 @@
 """Compiled level loops of the analytic cascades ``tp`` and ``icat`` (numba).
 
-Each function runs the whole cascade of one backend in nopython code, LAPACK
-reached through ``np.linalg`` (``svd`` for ``tp``, ``eigh`` for ``icat``). The
+Each function runs the whole cascade of one backend in nopython code: tp
+reaches LAPACK through ``np.linalg.svd``, iCAT runs its own small symmetric
+eigen solver (:func:`eigh_rows`, ``np.linalg.eigh`` as its fallback). The
 levels arrive packed once by the backend:
 
 - ``J``: every level's rows stacked, shape (R, n), C-contiguous;
@@ -10,9 +11,12 @@ levels arrive packed once by the backend:
 - ``offsets``: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``,
   shape (L + 1,), int64.
 
-Both return ``(rho, rho_prefix, ranks)``: the answer ``ydot`` (n,), the
-partial answer after the first ``prefix`` levels (n,), and the rank each
-level saw (L,). The readable numpy references are
+Both return one float64 array (one array crosses back into Python faster
+than three): ``out[:n]`` the answer ``ydot``, ``out[n:2n]`` the partial
+answer after the first ``prefix`` levels, ``out[2n:2n + L]`` the rank each
+level saw (whole numbers) and ``out[-1]`` the largest ``|J_ij|``, checked
+against the caller's ``limit`` before the cascade runs; :func:`split_output`
+cuts it. The readable numpy references are
 :meth:`tpqp.backends.tp_.TaskPriority._cascade_numpy` and
 :meth:`tpqp.backends.icat_.ICAT._cascade_numpy`; the kernels follow them step
 by step, with one addition, the *fast path*: where a level's Gram matrix
@@ -37,13 +41,28 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["tp_cascade", "icat_cascade", "FORM_EXACT", "FORM_DLS", "FORM_SVD"]
+__all__ = ["tp_cascade", "icat_cascade", "split_output", "FORM_EXACT", "FORM_DLS", "FORM_SVD"]
 
 #: ``tp``'s pseudo-inverse forms, as integer codes for the kernel.
 FORM_EXACT, FORM_DLS, FORM_SVD = 0, 1, 2
 
 _EPS = np.finfo(np.float64).eps
 _DAMPED_ZERO = 1e-8  # tpqp.linalg.DAMPED_ZERO_THRESHOLD (no tpqp import here)
+
+
+def split_output(out: np.ndarray, n: int, levels: int) -> tuple[np.ndarray, ...]:
+    """``(rho, rho_prefix, ranks)`` of a kernel's output; ranks as int64, shape (levels,)."""
+    return out[:n], out[n : 2 * n], out[2 * n : 2 * n + levels].astype(np.int64)
+
+
+@njit(cache=True)
+def _largest(J):  # pragma: no cover - compiled
+    """``max |J_ij|`` (0 for an empty ``J``)."""
+    largest = 0.0
+    for value in J.ravel():
+        if abs(value) > largest:
+            largest = abs(value)
+    return largest
 
 
 @njit(cache=True)
@@ -165,19 +184,27 @@ def mv(A, x):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def tp_cascade(
-    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix
+    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit
 ):  # pragma: no cover - compiled
     """The ``tp`` cascade: ``rho += Q W^# (xdot - J rho)``, ``Q -= Q W^# W`` per level.
 
     Rows with activation 0 are left out of their level. ``form`` is
     :data:`FORM_EXACT`, :data:`FORM_DLS` or :data:`FORM_SVD`; singular
     values ``s <= rtol ||J_k||_F`` of ``W = J_k Q`` map to 0.
+
+    The last entry of the output is ``max |J_ij|``; above ``limit`` the
+    cascade does not run (the answer is left zero) and the caller refuses
+    the stack.
     """
     L = offsets.size - 1
-    rho = np.zeros(n)
-    rho_prefix = np.zeros(n)
+    out = np.zeros(2 * n + L + 1)
+    rho = out[:n]
+    rho_prefix = out[n : 2 * n]
+    ranks = out[2 * n : 2 * n + L]
+    out[-1] = _largest(J)
+    if out[-1] > limit:
+        return out
     Q = np.eye(n)
-    ranks = np.zeros(L, np.int64)
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
@@ -245,7 +272,16 @@ def tp_cascade(
         Q -= mm(QV, Vt)
     if prefix >= L:
         rho_prefix[:] = rho
-    return rho, rho_prefix, ranks
+    return out
+
+
+@njit(cache=True)
+def _hypot(x, y):  # pragma: no cover - compiled
+    """``sqrt(x^2 + y^2)``: the plain formula where squaring cannot over- or underflow."""
+    big = max(abs(x), abs(y))
+    if 1e-150 < big < 1e150:
+        return np.sqrt(x * x + y * y)
+    return np.hypot(x, y)
 
 
 @njit(cache=True)
@@ -371,7 +407,7 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     return False
                 g = d[lo]
                 p = (d[lo + 1] - g) / (2.0 * e[lo])
-                r = np.hypot(p, 1.0)
+                r = _hypot(p, 1.0)
                 if p < 0:
                     r = -r
                 d[lo] = e[lo] / (p + r)
@@ -394,7 +430,7 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     s2 = s
                     g = c * e[i]
                     h = c * p
-                    r = np.hypot(p, e[i])
+                    r = _hypot(p, e[i])
                     e[i + 1] = s * r
                     s = e[i] / r
                     c = p / r
@@ -404,7 +440,9 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                         h = Z[i + 1, k]
                         Z[i + 1, k] = s * Z[i, k] + c * h
                         Z[i, k] = c * Z[i, k] - s * h
-                p = -s * s2 * c3 * el1 * e[lo] / dl1
+                # JAMA's -s s2 c3 el1 e[lo] / dl1, the ratio first: el1 e[lo]
+                # would underflow (or overflow) for entries near 1e-160 (1e160)
+                p = -s * s2 * c3 * el1 * (e[lo] / dl1)
                 e[lo] = s * p
                 d[lo] = c * p
                 if not abs(e[lo]) > eps * tst1:
@@ -507,8 +545,15 @@ def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _block(work, start, rows, cols):  # pragma: no cover - compiled
+    """The ``(rows, cols)`` C-contiguous view of ``work[start:]`` and the next free index."""
+    stop = start + rows * cols
+    return work[start:stop].reshape((rows, cols)), stop
+
+
+@njit(cache=True)
 def icat_cascade(
-    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix
+    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit
 ):  # pragma: no cover - compiled
     """The iCAT cascade (``ICAT._cascade_numpy``, same steps).
 
@@ -524,35 +569,49 @@ def icat_cascade(
     that the inner loops run along contiguous rows. Where the fast path
     holds for ``M``, ``W = H^T H A^2`` with ``H = L^{-1} X^T`` and
     ``L L^T = M`` (one triangular solve).
+
+    ``limit``: see :func:`tp_cascade`.
     """
     L = offsets.size - 1
-    rho = np.zeros(n)
-    rho_prefix = np.zeros(n)
-    ranks = np.zeros(L, np.int64)
+    out = np.zeros(2 * n + L + 1)
+    rho = out[:n]
+    rho_prefix = out[n : 2 * n]
+    ranks = out[2 * n : 2 * n + L]
+    out[-1] = _largest(J)
+    if out[-1] > limit:
+        return out
     mmax = 1
     for k in range(L):
         mmax = max(mmax, offsets[k + 1] - offsets[k])
     big = max(mmax, n)
-    Q = np.eye(n)
-    X = np.empty((mmax, n))
-    Y = np.empty((mmax, n))
-    Tt = np.empty((mmax, n))
-    B = np.empty((mmax, n))
-    G = np.empty((mmax, mmax))
-    LG = np.empty((mmax, mmax))
-    W = np.empty((mmax, mmax))
-    M = np.empty((n, n))
-    IQ = np.empty((n, n))
-    H = np.empty((n, mmax))
-    QT = np.empty((n, mmax))
-    Z = np.empty((big, big))
-    d = np.empty(big)
-    e = np.empty(big)
-    f = np.empty(big)
-    a32 = np.empty(mmax)
-    err = np.empty(mmax)
-    u = np.empty(mmax)
-    v = np.empty(n)
+    # one allocation, carved into the matrices below (C-contiguous views)
+    work = np.empty(4 * mmax * n + 3 * mmax * mmax + 3 * n * n + 2 * n * mmax + big * big)
+    X, at = _block(work, 0, mmax, n)
+    Y, at = _block(work, at, mmax, n)
+    Tt, at = _block(work, at, mmax, n)
+    B, at = _block(work, at, mmax, n)
+    G, at = _block(work, at, mmax, mmax)
+    LG, at = _block(work, at, mmax, mmax)
+    W, at = _block(work, at, mmax, mmax)
+    Q, at = _block(work, at, n, n)
+    M, at = _block(work, at, n, n)
+    IQ, at = _block(work, at, n, n)
+    H, at = _block(work, at, n, mmax)
+    QT, at = _block(work, at, n, mmax)
+    Z, at = _block(work, at, big, big)
+    vectors = np.empty(3 * big + 3 * mmax + n)
+    d, at = _block(vectors, 0, 1, big)
+    e, at = _block(vectors, at, 1, big)
+    f, at = _block(vectors, at, 1, big)
+    a32, at = _block(vectors, at, 1, mmax)
+    err, at = _block(vectors, at, 1, mmax)
+    u, at = _block(vectors, at, 1, mmax)
+    v, at = _block(vectors, at, 1, n)
+    d, e, f, a32, err, u, v = d[0], e[0], f[0], a32[0], err[0], u[0], v[0]
+    for p in range(n):
+        for q in range(n):
+            Q[p, q] = 0.0
+        Q[p, p] = 1.0
     identity = True
     for k in range(L):
         if k == prefix:
@@ -770,4 +829,4 @@ def icat_cascade(
         identity = False
     if prefix >= L:
         rho_prefix[:] = rho
-    return rho, rho_prefix, ranks
+    return out
