@@ -1,7 +1,8 @@
 """Time per solve of ``tp`` and ``icat`` against a plain reimplementation.
 
-Two stacks: 13 variables, 6 levels of 2-5 rows (the last the minimum
-velocity), and 6 variables, 6 levels of 1-3 rows; activations in (0, 1].
+Three stacks, 6 levels each (the last the minimum velocity): 13 variables
+with levels of 2-5 rows, 9 variables with 2-4 rows, 6 variables with 1-3
+rows; activations in (0, 1].
 The plain reimplementation is the iCAT cascade written out in numpy with two
 full SVDs of the n x n matrices per level, the straightforward way (about
 2.3 ms at n = 13 on the reference machine). Every backend runs twice, with
@@ -12,7 +13,8 @@ interleaved in one process, BLAS pinned to one thread, so compare ratios.
 Also measured: the first-call cost (import of the kernel module and numba's
 cache load, in a fresh process; ``--compile`` also times a compile into an
 empty cache directory), and the per-call overhead of ``tpqp.Solver.solve``
-around the backend (``validate_hierarchy``, packing, ``Solution``).
+around the kernel (``validate_hierarchy``, packing into the backend's
+reused buffers, against packing into fresh arrays, ``Solution``).
 
 Times are per-call CPU time of the thread (``time.thread_time_ns``) by
 default: on a shared machine, wall time inflates long calls (the plain
@@ -44,7 +46,7 @@ from tpqp.backends.tp_ import pack  # noqa: E402
 from tpqp.level import validate_hierarchy  # noqa: E402
 from tpqp.solution import Solution  # noqa: E402
 
-SIZES = {13: (2, 5, 3, 4, 2), 6: (2, 3, 1, 2, 2)}
+SIZES = {13: (2, 5, 3, 4, 2), 9: (2, 4, 2, 3, 2), 6: (2, 3, 1, 2, 2)}
 
 
 def stack(seed: int, n: int = 13) -> list[tpqp.Level]:
@@ -150,10 +152,21 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
     calls = {label: (lambda s=s: s.solve(levels)) for label, s in solvers.items()}
     calls["plain icat (2 SVDs/level)"] = lambda: plain_icat(levels)
     backend = solvers["icat numba"].backend
-    packed = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
-    calls["icat numba: kernel alone"] = lambda: backend._cascade_numba(*packed, n, 0)
+    solvers["icat numba"].solve(levels)  # creates the packing buffers of this shape
+    (buffers,) = backend._buffers.values()
+    packed = (buffers.J, buffers.xdot, buffers.act, buffers.offsets)
+    L = len(levels)
+    calls["icat numba: kernel alone"] = lambda: backend._kernel(*packed, n, L, buffers.limit)
     calls["  validate_hierarchy"] = lambda: validate_hierarchy(levels)
-    calls["  pack"] = lambda: pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
+    calls["  pack (reused buffers)"] = lambda: (
+        np.concatenate([lv.J for lv in levels], out=buffers.J),
+        np.concatenate(
+            [lv.xdot for lv in levels] + [lv.activation for lv in levels], out=buffers.vectors
+        ),
+    )
+    calls["  pack (fresh arrays)"] = lambda: pack(
+        [(lv.J, lv.xdot, lv.activation) for lv in levels], n
+    )
     ydot = np.zeros(n)
     calls["  Solution(...)"] = lambda: Solution(
         ydot=ydot, backend="icat", options=dict(backend.options), ranks=[0] * len(levels)

@@ -226,6 +226,11 @@ def tp_cascade(
         error -= mv(Jk, rho)
         W = mm(Jk, Q)
         tol = rtol * frobenius(Jk)
+        # A level whose space is used up: every singular value of W is at
+        # most ||W||_F <= tol (with a margin for the SVD's own round-off),
+        # so the SVD would give rank 0 and change neither rho nor Q.
+        if frobenius(W) * (1.0 + 1e-9) <= tol:
+            continue
         # Fast path: every singular value of W above tol (and above the svd
         # form's threshold) with W W^T well conditioned: W^# = W^T G^{-1},
         # G = W W^T (+ mu^2 I for dls), the same map without the SVD.
@@ -430,10 +435,18 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     s2 = s
                     g = c * e[i]
                     h = c * p
-                    r = _hypot(p, e[i])
-                    e[i + 1] = s * r
-                    s = e[i] / r
-                    c = p / r
+                    ei = e[i]
+                    if 1e-150 < max(abs(p), abs(ei)) < 1e150:  # no over- or underflow
+                        r = np.sqrt(p * p + ei * ei)
+                        e[i + 1] = s * r
+                        rinv = 1.0 / r  # one division on the iteration's critical path
+                        s = ei * rinv
+                        c = p * rinv
+                    else:
+                        r = np.hypot(p, ei)
+                        e[i + 1] = s * r
+                        s = ei / r
+                        c = p / r
                     p = c * d[i] - s * g
                     d[i + 1] = h + s * (c * g + s * d[i])
                     for k in range(n):
