@@ -276,3 +276,35 @@ def test_symmetric_eigh_against_lapack(n):
         np.testing.assert_allclose(d, np.linalg.eigvalsh(A), rtol=0, atol=1e-13 * n * size)
         assert np.abs((V * d) @ V.T - A).max() <= 1e-13 * n * size
         assert np.abs(V.T @ V - np.eye(n)).max() <= 1e-13 * n
+
+
+def test_threads_sharing_a_solver_do_not_share_buffers():
+    """Two threads solve different stacks of one shape through one solver, interleaved."""
+    import threading
+
+    rng = np.random.default_rng(8)
+    stacks = [
+        [Level(rng.standard_normal((m, 6)), rng.uniform(-1, 1, m)) for m in (2, 3, 6)]
+        for _ in range(2)
+    ]
+    solver = tpqp.Solver("icat")
+    expected = [tpqp.Solver("icat").solve(levels).ydot for levels in stacks]
+    wrong = []
+
+    def work(which):
+        for _ in range(300):
+            if not np.array_equal(solver.solve(stacks[which]).ydot, expected[which]):
+                wrong.append(which)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as possible
+    try:
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(previous)
+    assert not wrong
+    assert len(solver.backend._buffers) == 2  # one set per thread

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from threading import get_ident
 from typing import Any
 
 import numpy as np
@@ -58,7 +59,7 @@ class HardPlan:
     ineq: list[tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 
 
-#: Packing buffers an analytic backend keeps, one set per stack shape.
+#: Sets of packing buffers an analytic backend keeps (per thread and stack shape).
 MAX_SHAPES = 16
 
 
@@ -67,8 +68,8 @@ class PackBuffers:
 
     Every solve overwrites all of them (``np.concatenate(..., out=...)``
     checks the shapes), so no value of a previous solve survives into the
-    next; a backend instance that packs into them must not be shared
-    between threads while it solves.
+    next. A backend keeps one set per thread and stack shape (at most
+    :data:`MAX_SHAPES`), so threads sharing a solver never share buffers.
 
     Attributes:
         J: the stacked Jacobians, shape (R, n).
@@ -235,7 +236,9 @@ class AnalyticCascade(Backend):
         but the kernel's entry limit, which the kernel tests itself
         (:meth:`_precheck` then only words the refusal).
         """
-        key = (n, *[lv.m for lv in levels])
+        # per thread: a solver shared between threads never packs two stacks
+        # into the same buffers at once
+        key = (get_ident(), n, *[lv.m for lv in levels])
         buffers = self._buffers.get(key)
         if buffers is None:
             buffers = self._new_buffers(key)
@@ -264,7 +267,7 @@ class AnalyticCascade(Backend):
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
         if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
             self._buffers.clear()
-        n, rows = key[0], key[1:]
+        n, rows = key[1], key[2:]
         buffers = PackBuffers(n, rows, self._entry_limit(sum(rows) * n))
         self._buffers[key] = buffers
         return buffers
