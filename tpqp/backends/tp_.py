@@ -185,10 +185,11 @@ class AnalyticCascade(Backend):
         """Compile (or load from numba's cache) this backend's kernel now.
 
         The first solve with ``kernel="numba"`` otherwise pays it: a compile
-        into an empty numba cache takes tens of seconds (once per install:
-        the machine code is cached next to the module), a fresh process then
-        imports numba and loads the cache in 1-3 s (measured on a loaded
-        2-core machine, ``benchmarks/bench_analytic.py --compile``). A no-op
+        into an empty numba cache takes about a minute for tp and icat
+        together (82 s measured on a heavily loaded 2-core machine; once per
+        install: the machine code is cached next to the module), a fresh
+        process then imports numba and loads the cache in 1-3 s
+        (``benchmarks/bench_analytic.py --compile``). A no-op
         with ``kernel="numpy"``.
         """
         if self.kernel == "numba":
