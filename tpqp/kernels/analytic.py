@@ -1,7 +1,8 @@
 """Compiled level loops of the analytic cascades ``tp`` and ``icat`` (numba).
 
-Each function runs the whole cascade of one backend in nopython code, LAPACK
-reached through ``np.linalg`` (``svd`` for ``tp``, ``eigh`` for ``icat``). The
+Each function runs the whole cascade of one backend in nopython code: tp
+reaches LAPACK through ``np.linalg.svd``, iCAT runs its own small symmetric
+eigen solver (:func:`eigh_rows`, ``np.linalg.eigh`` as its fallback). The
 levels arrive packed once by the backend:
 
 - ``J``: every level's rows stacked, shape (R, n), C-contiguous;
@@ -10,9 +11,12 @@ levels arrive packed once by the backend:
 - ``offsets``: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``,
   shape (L + 1,), int64.
 
-Both return ``(rho, rho_prefix, ranks)``: the answer ``ydot`` (n,), the
-partial answer after the first ``prefix`` levels (n,), and the rank each
-level saw (L,). The readable numpy references are
+Both return one float64 array (one array crosses back into Python faster
+than three): ``out[:n]`` the answer ``ydot``, ``out[n:2n]`` the partial
+answer after the first ``prefix`` levels, ``out[2n:2n + L]`` the rank each
+level saw (whole numbers) and ``out[-1]`` the largest ``|J_ij|``, checked
+against the caller's ``limit`` before the cascade runs; :func:`split_output`
+cuts it. The readable numpy references are
 :meth:`tpqp.backends.tp_.TaskPriority._cascade_numpy` and
 :meth:`tpqp.backends.icat_.ICAT._cascade_numpy`; the kernels follow them step
 by step, with one addition, the *fast path*: where a level's Gram matrix
@@ -37,13 +41,28 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["tp_cascade", "icat_cascade", "FORM_EXACT", "FORM_DLS", "FORM_SVD"]
+__all__ = ["tp_cascade", "icat_cascade", "split_output", "FORM_EXACT", "FORM_DLS", "FORM_SVD"]
 
 #: ``tp``'s pseudo-inverse forms, as integer codes for the kernel.
 FORM_EXACT, FORM_DLS, FORM_SVD = 0, 1, 2
 
 _EPS = np.finfo(np.float64).eps
 _DAMPED_ZERO = 1e-8  # tpqp.linalg.DAMPED_ZERO_THRESHOLD (no tpqp import here)
+
+
+def split_output(out: np.ndarray, n: int, levels: int) -> tuple[np.ndarray, ...]:
+    """``(rho, rho_prefix, ranks)`` of a kernel's output; ranks as int64, shape (levels,)."""
+    return out[:n], out[n : 2 * n], out[2 * n : 2 * n + levels].astype(np.int64)
+
+
+@njit(cache=True)
+def _largest(J):  # pragma: no cover - compiled
+    """``max |J_ij|`` (0 for an empty ``J``)."""
+    largest = 0.0
+    for value in J.ravel():
+        if abs(value) > largest:
+            largest = abs(value)
+    return largest
 
 
 @njit(cache=True)
@@ -165,19 +184,27 @@ def mv(A, x):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def tp_cascade(
-    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix
+    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit
 ):  # pragma: no cover - compiled
     """The ``tp`` cascade: ``rho += Q W^# (xdot - J rho)``, ``Q -= Q W^# W`` per level.
 
     Rows with activation 0 are left out of their level. ``form`` is
     :data:`FORM_EXACT`, :data:`FORM_DLS` or :data:`FORM_SVD`; singular
     values ``s <= rtol ||J_k||_F`` of ``W = J_k Q`` map to 0.
+
+    The last entry of the output is ``max |J_ij|``; above ``limit`` the
+    cascade does not run (the answer is left zero) and the caller refuses
+    the stack.
     """
     L = offsets.size - 1
-    rho = np.zeros(n)
-    rho_prefix = np.zeros(n)
+    out = np.zeros(2 * n + L + 1)
+    rho = out[:n]
+    rho_prefix = out[n : 2 * n]
+    ranks = out[2 * n : 2 * n + L]
+    out[-1] = _largest(J)
+    if out[-1] > limit:
+        return out
     Q = np.eye(n)
-    ranks = np.zeros(L, np.int64)
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
@@ -199,6 +226,11 @@ def tp_cascade(
         error -= mv(Jk, rho)
         W = mm(Jk, Q)
         tol = rtol * frobenius(Jk)
+        # A level whose space is used up: every singular value of W is at
+        # most ||W||_F <= tol (with a margin for the SVD's own round-off),
+        # so the SVD would give rank 0 and change neither rho nor Q.
+        if frobenius(W) * (1.0 + 1e-9) <= tol:
+            continue
         # Fast path: every singular value of W above tol (and above the svd
         # form's threshold) with W W^T well conditioned: W^# = W^T G^{-1},
         # G = W W^T (+ mu^2 I for dls), the same map without the SVD.
@@ -245,53 +277,52 @@ def tp_cascade(
         Q -= mm(QV, Vt)
     if prefix >= L:
         rho_prefix[:] = rho
-    return rho, rho_prefix, ranks
+    return out
 
 
 @njit(cache=True)
-def _icat_map(s, damped, reg_threshold, reg_max, tol):  # pragma: no cover - compiled
-    """iCAT's spectral map of ascending eigenvalues ``s`` (``ICAT._map``)."""
-    cut = _DAMPED_ZERO if damped else tol
-    high = max(reg_threshold, cut)
-    f = np.empty(s.size)
-    for i in range(s.size):
-        si = s[i]
-        if si > high:
-            f[i] = 1.0 / si
-        elif damped:
-            denom = si * si + _bell(si, reg_threshold, reg_max)
-            f[i] = si / denom if si > _DAMPED_ZERO else 0.0
-        else:
-            denom = si + _bell(si, reg_threshold, reg_max)
-            f[i] = 1.0 / denom if denom > tol else 0.0
-    return f
+def _hypot(x, y):  # pragma: no cover - compiled
+    """``sqrt(x^2 + y^2)``: the plain formula where squaring cannot over- or underflow."""
+    big = max(abs(x), abs(y))
+    if 1e-150 < big < 1e150:
+        return np.sqrt(x * x + y * y)
+    return np.hypot(x, y)
 
 
 @njit(cache=True)
-def symmetric_eigh(A):  # pragma: no cover - compiled
-    """Eigen decomposition of a small symmetric matrix: ``A = V diag(d) V^T``.
+def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
+    """Eigen decomposition of the leading ``n x n`` block of a small symmetric ``A``.
 
     Householder tridiagonalization and the implicit QL iteration (tred2 and
     tql2 of EISPACK, in the form of the public-domain JAMA library), written
     as loops: for the 1-30 sized matrices of a cascade this is 2-3x faster
     than LAPACK's ``dsyevd``, whose time there goes into BLAS calls of a
-    few elements. Backward stable like LAPACK's.
+    few elements. Backward stable like LAPACK's. The eigenvectors are kept
+    as the *rows* of ``Z`` (JAMA keeps them as columns): the plane rotations
+    of the QL sweeps then update two contiguous rows, which vectorizes.
+
+    Args:
+        A: symmetric, its leading ``n x n`` block is read (not modified).
+        n: size of the block.
+        d: out, eigenvalues ascending in ``d[:n]``.
+        Z: out, ``Z[j, :n]`` the unit eigenvector of ``d[j]``.
+        e: workspace, at least ``n`` entries.
 
     Returns:
-        ``d`` ascending, shape (n,); ``V`` orthonormal columns, shape (n, n);
-        and False if an eigenvalue took more than 60 QL iterations (the
-        caller then falls back to ``np.linalg.eigh``).
+        False if an eigenvalue took more than 60 QL iterations (the caller
+        then falls back to ``np.linalg.eigh``).
     """
-    n = A.shape[0]
-    V = A.copy()
-    d = np.empty(n)
-    e = np.zeros(n)
+    for i in range(n):
+        e[i] = 0.0
+        for j in range(n):
+            Z[i, j] = A[j, i]
     if n == 1:
         d[0] = A[0, 0]
-        V[0, 0] = 1.0
-        return d, V, True
+        Z[0, 0] = 1.0
+        return True
+    # tred2, with V[a, b] stored as Z[b, a]
     for j in range(n):
-        d[j] = V[n - 1, j]
+        d[j] = Z[j, n - 1]
     for i in range(n - 1, 0, -1):
         scale = 0.0
         h = 0.0
@@ -300,9 +331,9 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
         if scale == 0.0:
             e[i] = d[i - 1]
             for j in range(i):
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
-                V[j, i] = 0.0
+                d[j] = Z[j, i - 1]
+                Z[j, i] = 0.0
+                Z[i, j] = 0.0
         else:
             for k in range(i):
                 d[k] /= scale
@@ -318,11 +349,11 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                 e[j] = 0.0
             for j in range(i):
                 f = d[j]
-                V[j, i] = f
-                g = e[j] + V[j, j] * f
+                Z[i, j] = f
+                g = e[j] + Z[j, j] * f
                 for k in range(j + 1, i):
-                    g += V[k, j] * d[k]
-                    e[k] += V[k, j] * f
+                    g += Z[j, k] * d[k]
+                    e[k] += Z[j, k] * f
                 e[j] = g
             f = 0.0
             for j in range(i):
@@ -335,29 +366,29 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                 f = d[j]
                 g = e[j]
                 for k in range(j, i):
-                    V[k, j] -= f * e[k] + g * d[k]
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
+                    Z[j, k] -= f * e[k] + g * d[k]
+                d[j] = Z[j, i - 1]
+                Z[j, i] = 0.0
         d[i] = h
     for i in range(n - 1):
-        V[n - 1, i] = V[i, i]
-        V[i, i] = 1.0
+        Z[i, n - 1] = Z[i, i]
+        Z[i, i] = 1.0
         h = d[i + 1]
         if h != 0.0:
             for k in range(i + 1):
-                d[k] = V[k, i + 1] / h
+                d[k] = Z[i + 1, k] / h
             for j in range(i + 1):
                 g = 0.0
                 for k in range(i + 1):
-                    g += V[k, i + 1] * V[k, j]
+                    g += Z[i + 1, k] * Z[j, k]
                 for k in range(i + 1):
-                    V[k, j] -= g * d[k]
+                    Z[j, k] -= g * d[k]
         for k in range(i + 1):
-            V[k, i + 1] = 0.0
+            Z[i + 1, k] = 0.0
     for j in range(n):
-        d[j] = V[n - 1, j]
-        V[n - 1, j] = 0.0
-    V[n - 1, n - 1] = 1.0
+        d[j] = Z[j, n - 1]
+        Z[j, n - 1] = 0.0
+    Z[n - 1, n - 1] = 1.0
     e[0] = 0.0
     # tql2
     for i in range(1, n):
@@ -378,10 +409,10 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
             while True:
                 it += 1
                 if it > 60:
-                    return d, V, False
+                    return False
                 g = d[lo]
                 p = (d[lo + 1] - g) / (2.0 * e[lo])
-                r = np.hypot(p, 1.0)
+                r = _hypot(p, 1.0)
                 if p < 0:
                     r = -r
                 d[lo] = e[lo] / (p + r)
@@ -404,17 +435,27 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
                     s2 = s
                     g = c * e[i]
                     h = c * p
-                    r = np.hypot(p, e[i])
-                    e[i + 1] = s * r
-                    s = e[i] / r
-                    c = p / r
+                    ei = e[i]
+                    if 1e-150 < max(abs(p), abs(ei)) < 1e150:  # no over- or underflow
+                        r = np.sqrt(p * p + ei * ei)
+                        e[i + 1] = s * r
+                        rinv = 1.0 / r  # one division on the iteration's critical path
+                        s = ei * rinv
+                        c = p * rinv
+                    else:
+                        r = np.hypot(p, ei)
+                        e[i + 1] = s * r
+                        s = ei / r
+                        c = p / r
                     p = c * d[i] - s * g
                     d[i + 1] = h + s * (c * g + s * d[i])
                     for k in range(n):
-                        h = V[k, i + 1]
-                        V[k, i + 1] = s * V[k, i] + c * h
-                        V[k, i] = c * V[k, i] - s * h
-                p = -s * s2 * c3 * el1 * e[lo] / dl1
+                        h = Z[i + 1, k]
+                        Z[i + 1, k] = s * Z[i, k] + c * h
+                        Z[i, k] = c * Z[i, k] - s * h
+                # JAMA's -s s2 c3 el1 e[lo] / dl1, the ratio first: el1 e[lo]
+                # would underflow (or overflow) for entries near 1e-160 (1e160)
+                p = -s * s2 * c3 * el1 * (e[lo] / dl1)
                 e[lo] = s * p
                 d[lo] = c * p
                 if not abs(e[lo]) > eps * tst1:
@@ -432,28 +473,100 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
             d[k] = d[i]
             d[i] = p
             for j in range(n):
-                p = V[j, i]
-                V[j, i] = V[j, k]
-                V[j, k] = p
-    return d, V, True
+                p = Z[i, j]
+                Z[i, j] = Z[k, j]
+                Z[k, j] = p
+    return True
 
 
 @njit(cache=True)
-def _eigh(M):  # pragma: no cover - compiled
-    """Eigen decomposition of a symmetric PSD ``M``, eigenvalues ascending, clipped at 0."""
-    s, V, ok = symmetric_eigh(M)
-    if not ok:
-        s, V_lapack = np.linalg.eigh(M)
-        V = np.ascontiguousarray(V_lapack)  # LAPACK's is F-ordered: keep one layout
-    for i in range(s.size):
-        if s[i] < 0.0:
-            s[i] = 0.0
-    return s, V
+def symmetric_eigh(A):  # pragma: no cover - compiled
+    """``A = V diag(d) V^T`` of a small symmetric ``A`` (:func:`eigh_rows`, columns out).
+
+    Returns:
+        ``d`` ascending, shape (n,); ``V`` orthonormal columns, shape (n, n),
+        C-contiguous; and False if the QL iteration did not converge.
+    """
+    n = A.shape[0]
+    d = np.empty(n)
+    Z = np.empty((n, n))
+    ok = eigh_rows(A, n, d, Z, np.empty(n))
+    return d, np.ascontiguousarray(Z.T), ok
+
+
+@njit(cache=True)
+def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
+    """:func:`eigh_rows` of a symmetric PSD block, LAPACK if it fails, eigenvalues clipped at 0."""
+    if not eigh_rows(A, n, d, Z, e):
+        s, V = np.linalg.eigh(np.ascontiguousarray(A[:n, :n]))
+        for i in range(n):
+            d[i] = s[i]
+            for j in range(n):
+                Z[i, j] = V[j, i]
+    for i in range(n):
+        if d[i] < 0.0:
+            d[i] = 0.0
+
+
+@njit(cache=True)
+def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma: no cover
+    """iCAT's spectral map of ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
+    cut = _DAMPED_ZERO if damped else tol
+    high = max(reg_threshold, cut)
+    for i in range(count):
+        si = s[i]
+        if si > high:
+            f[i] = 1.0 / si
+        elif damped:
+            denom = si * si + _bell(si, reg_threshold, reg_max)
+            f[i] = si / denom if si > _DAMPED_ZERO else 0.0
+        else:
+            denom = si + _bell(si, reg_threshold, reg_max)
+            f[i] = 1.0 / denom if denom > tol else 0.0
+
+
+@njit(cache=True)
+def _cholesky_into(A, m, shift, L):  # pragma: no cover - compiled
+    """Lower Cholesky factor of ``A[:m, :m] - shift I`` into ``L``; False if not PD."""
+    for j in range(m):
+        d = A[j, j] - shift
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / d
+    return True
+
+
+@njit(cache=True)
+def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
+    """The fast-path test and factor: True and ``LG LG^T = G`` if ``G - shift I`` is PD."""
+    trace = 0.0
+    for i in range(m):
+        trace += G[i, i]
+    if not (_GRAM_MIN < trace < _GRAM_MAX):
+        return False
+    if not _cholesky_into(G, m, shift, LG):
+        return False
+    return _cholesky_into(G, m, 0.0, LG)
+
+
+@njit(cache=True)
+def _block(work, start, rows, cols):  # pragma: no cover - compiled
+    """The ``(rows, cols)`` C-contiguous view of ``work[start:]`` and the next free index."""
+    stop = start + rows * cols
+    return work[start:stop].reshape((rows, cols)), stop
 
 
 @njit(cache=True)
 def icat_cascade(
-    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix
+    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit
 ):  # pragma: no cover - compiled
     """The iCAT cascade (``ICAT._cascade_numpy``, same steps).
 
@@ -461,103 +574,272 @@ def icat_cascade(
     ``Y Y^T = U S U^T`` of ``Y = A^{1/2} X``; ``W = X T`` while ``Q = I``,
     else ``W = X V f(S_2) V^T X^T A^2`` with ``M = X^T A X + eta (I-Q)^T (I-Q)
     = V S_2 V^T``.
+
+    Every matrix lives in a buffer allocated once per call (sized by the
+    largest level) and every product is a loop over its leading block: at
+    n = 6..30 an allocation or a BLAS call costs more than the arithmetic.
+    ``T`` is kept transposed (``Tt``, m x n) and eigenvectors as rows, so
+    that the inner loops run along contiguous rows. Where the fast path
+    holds for ``M``, ``W = H^T H A^2`` with ``H = L^{-1} X^T`` and
+    ``L L^T = M`` (one triangular solve).
+
+    ``limit``: see :func:`tp_cascade`.
     """
     L = offsets.size - 1
-    rho = np.zeros(n)
-    rho_prefix = np.zeros(n)
-    Q = np.eye(n)
+    out = np.zeros(2 * n + L + 1)
+    rho = out[:n]
+    rho_prefix = out[n : 2 * n]
+    ranks = out[2 * n : 2 * n + L]
+    out[-1] = _largest(J)
+    if out[-1] > limit:
+        return out
+    mmax = 1
+    for k in range(L):
+        mmax = max(mmax, offsets[k + 1] - offsets[k])
+    big = max(mmax, n)
+    # one allocation, carved into the matrices below (C-contiguous views)
+    work = np.empty(4 * mmax * n + 3 * mmax * mmax + 3 * n * n + 2 * n * mmax + big * big)
+    X, at = _block(work, 0, mmax, n)
+    Y, at = _block(work, at, mmax, n)
+    Tt, at = _block(work, at, mmax, n)
+    B, at = _block(work, at, mmax, n)
+    G, at = _block(work, at, mmax, mmax)
+    LG, at = _block(work, at, mmax, mmax)
+    W, at = _block(work, at, mmax, mmax)
+    Q, at = _block(work, at, n, n)
+    M, at = _block(work, at, n, n)
+    IQ, at = _block(work, at, n, n)
+    H, at = _block(work, at, n, mmax)
+    QT, at = _block(work, at, n, mmax)
+    Z, at = _block(work, at, big, big)
+    vectors = np.empty(3 * big + 3 * mmax + n)
+    d, at = _block(vectors, 0, 1, big)
+    e, at = _block(vectors, at, 1, big)
+    f, at = _block(vectors, at, 1, big)
+    a32, at = _block(vectors, at, 1, mmax)
+    err, at = _block(vectors, at, 1, mmax)
+    u, at = _block(vectors, at, 1, mmax)
+    v, at = _block(vectors, at, 1, n)
+    d, e, f, a32, err, u, v = d[0], e[0], f[0], a32[0], err[0], u[0], v[0]
+    for p in range(n):
+        for q in range(n):
+            Q[p, q] = 0.0
+        Q[p, p] = 1.0
     identity = True
-    ranks = np.zeros(L, np.int64)
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
-        r0, r1 = offsets[k], offsets[k + 1]
-        m = r1 - r0
-        a = act[r0:r1]
-        if m == 0 or not (a != 0.0).any():
-            continue
-        Jk = J[r0:r1]
-        X = Jk.copy() if identity else mm(Jk, Q)
-        sqrt_a = np.sqrt(a)
-        Y = np.empty((m, n))
+        r0 = offsets[k]
+        m = offsets[k + 1] - r0
+        on = False
         for i in range(m):
-            Y[i] = sqrt_a[i] * X[i]
-        G = mm(Y, Y.T)
+            if act[r0 + i] != 0.0:
+                on = True
+        if not on:
+            continue
+        # X = J_k Q, Y = A^{1/2} X, scale = ||J_k||_F^2
         scale = 0.0
-        for v in Jk.ravel():
-            scale += v * v
+        for i in range(m):
+            Ji = J[r0 + i]
+            for q in range(n):
+                scale += Ji[q] * Ji[q]
+            if identity:
+                for q in range(n):
+                    X[i, q] = Ji[q]
+            else:
+                for q in range(n):
+                    X[i, q] = 0.0
+                for p in range(n):
+                    c = Ji[p]
+                    if c != 0.0:
+                        for q in range(n):
+                            X[i, q] += c * Q[p, q]
+            ai = act[r0 + i]
+            sa = np.sqrt(ai)
+            a32[i] = ai * sa
+            for q in range(n):
+                Y[i, q] = sa * X[i, q]
+        for i in range(m):
+            for j in range(i + 1):
+                t = 0.0
+                for q in range(n):
+                    t += Y[i, q] * Y[j, q]
+                G[i, j] = t
+                G[j, i] = t
         tol = max(m, n) * _EPS * scale
         high = max(reg_threshold, _DAMPED_ZERO if damped else tol)
+        trace = 0.0
+        for i in range(m):
+            trace += G[i, i]
         # Fast path: every eigenvalue of G above the map's threshold, where
-        # f(s) = 1 / s: T = Y^T G^{-1} A^{3/2}, a Cholesky solve.
-        trace = _trace(G)
-        fast = False
-        if _GRAM_MIN < trace < _GRAM_MAX:
-            _, fast = cholesky(G, max(high, ICAT_FAST_RATIO * trace))
-        if fast:
-            LG, _ = cholesky(G, 0.0)
-            A32 = np.zeros((m, m))
+        # f(s) = 1 / s: T^T = A^{3/2} G^{-1} Y, a Cholesky solve.
+        if _gram_fast(G, m, max(high, ICAT_FAST_RATIO * trace), LG):
             for i in range(m):
-                A32[i, i] = a[i] * sqrt_a[i]
-            T = mm(Y.T, cho_solve(LG, A32))
+                for q in range(n):
+                    t = Y[i, q]
+                    for j in range(i):
+                        t -= LG[i, j] * B[j, q]
+                    B[i, q] = t / LG[i, i]
+            for i in range(m - 1, -1, -1):
+                for q in range(n):
+                    t = B[i, q]
+                    for j in range(i + 1, m):
+                        t -= LG[j, i] * B[j, q]
+                    B[i, q] = t / LG[i, i]
+            for i in range(m):
+                for q in range(n):
+                    Tt[i, q] = a32[i] * B[i, q]
             ranks[k] = m
         else:
-            s, U = _eigh(G)
-            f = _icat_map(s, damped, reg_threshold, reg_max, tol)
+            _eigh_psd(G, m, d, Z, e)  # rows of Z: U^T
+            _icat_map_into(d, m, damped, reg_threshold, reg_max, tol, f)
             small = 0
             for i in range(m):
-                if s[i] <= tol:
+                if d[i] <= tol:
                     small += 1
             ranks[k] = m - small
-            YU = mm(Y.T, U)
+            # B = f(S) U^T Y, then T^T = A^{3/2} U B
             for j in range(m):
-                YU[:, j] *= f[j]
-            UA = np.empty((m, m))
+                for q in range(n):
+                    B[j, q] = 0.0
+                for i in range(m):
+                    c = Z[j, i]
+                    for q in range(n):
+                        B[j, q] += c * Y[i, q]
+                for q in range(n):
+                    B[j, q] *= f[j]
+            for i in range(m):
+                for q in range(n):
+                    Tt[i, q] = 0.0
+                for j in range(m):
+                    c = Z[j, i]
+                    for q in range(n):
+                        Tt[i, q] += c * B[j, q]
+                for q in range(n):
+                    Tt[i, q] *= a32[i]
+        if identity:
             for i in range(m):
                 for j in range(m):
-                    UA[i, j] = U[j, i] * (a[j] * sqrt_a[j])
-            T = mm(YU, UA)  # X^{#,A,I}, shape (n, m)
-        if identity:
-            W = mm(X, T)
+                    t = 0.0
+                    for q in range(n):
+                        t += X[i, q] * Tt[j, q]
+                    W[i, j] = t
         else:
-            IQ = -Q
-            for i in range(n):
-                IQ[i, i] += 1.0
-            AX = np.empty((m, n))
+            # M = X^T A X + eta (I - Q)^T (I - Q), lower triangle mirrored
+            for p in range(n):
+                for q in range(n):
+                    IQ[p, q] = -Q[p, q]
+                IQ[p, p] += 1.0
+            for p in range(n):
+                for q in range(n):
+                    M[p, q] = 0.0
+            for r in range(n):
+                for p in range(n):
+                    c = IQ[r, p]
+                    if c != 0.0:
+                        for q in range(p + 1):
+                            M[p, q] += c * IQ[r, q]
+            for p in range(n):
+                for q in range(p + 1):
+                    M[p, q] *= eta
             for i in range(m):
-                AX[i] = a[i] * X[i]
-            M = mm(X.T, AX) + eta * mm(IQ.T, IQ)
+                ai = act[r0 + i]
+                for p in range(n):
+                    c = ai * X[i, p]
+                    for q in range(p + 1):
+                        M[p, q] += c * X[i, q]
+            trace = 0.0
+            for p in range(n):
+                trace += M[p, p]
+                for q in range(p):
+                    M[q, p] = M[p, q]
             # the same fast path for M (trace(M) >= s_max bounds its zero cut)
-            trace = _trace(M)
             cut = _DAMPED_ZERO if damped else n * _EPS * max(scale, trace)
-            fast = False
-            if _GRAM_MIN < trace < _GRAM_MAX:
-                _, fast = cholesky(M, max(reg_threshold, cut, ICAT_FAST_RATIO * trace))
-            if fast:
-                LM, _ = cholesky(M, 0.0)
-                XA = np.empty((n, m))
-                for i in range(n):
+            if _gram_fast(M, n, max(reg_threshold, cut, ICAT_FAST_RATIO * trace), Z):
+                # H = L^{-1} X^T (L = Z's lower triangle), W = H^T H A^2
+                for p in range(n):
+                    for i in range(m):
+                        t = X[i, p]
+                        for q in range(p):
+                            t -= Z[p, q] * H[q, i]
+                        H[p, i] = t / Z[p, p]
+                for i in range(m):
                     for j in range(m):
-                        XA[i, j] = X[j, i] * (a[j] * a[j])
-                W = mm(X, cho_solve(LM, XA))
+                        t = 0.0
+                        for p in range(n):
+                            t += H[p, i] * H[p, j]
+                        aj = act[r0 + j]
+                        W[i, j] = t * (aj * aj)
             else:
-                s2, V = _eigh(M)
-                tol2 = n * _EPS * max(scale, s2[-1])
-                f2 = _icat_map(s2, damped, reg_threshold, reg_max, tol2)
-                XV = mm(X, V)
-                XVf = XV.copy()
-                for j in range(n):
-                    XVf[:, j] *= f2[j]
-                XVa = np.empty((n, m))
-                for i in range(n):
+                _eigh_psd(M, n, d, Z, e)  # rows of Z: V^T
+                tol2 = n * _EPS * max(scale, d[n - 1])
+                _icat_map_into(d, n, damped, reg_threshold, reg_max, tol2, f)
+                # B = X V, W = B f(S_2) B^T A^2
+                for i in range(m):
+                    for p in range(n):
+                        t = 0.0
+                        for q in range(n):
+                            t += X[i, q] * Z[p, q]
+                        B[i, p] = t
+                for i in range(m):
                     for j in range(m):
-                        XVa[i, j] = XV[j, i] * (a[j] * a[j])
-                W = mm(XVf, XVa)
-        error = xdot[r0:r1] - mv(Jk, rho)
-        QT = T if identity else mm(Q, T)
-        rho = rho + mv(QT, mv(W, error))
-        Q = Q - mm(QT, X)
+                        t = 0.0
+                        for p in range(n):
+                            t += B[i, p] * f[p] * B[j, p]
+                        aj = act[r0 + j]
+                        W[i, j] = t * (aj * aj)
+        # error, u = W error, v = T u
+        for i in range(m):
+            t = xdot[r0 + i]
+            Ji = J[r0 + i]
+            for q in range(n):
+                t -= Ji[q] * rho[q]
+            err[i] = t
+        for i in range(m):
+            t = 0.0
+            for j in range(m):
+                t += W[i, j] * err[j]
+            u[i] = t
+        for q in range(n):
+            v[q] = 0.0
+        for j in range(m):
+            c = u[j]
+            for q in range(n):
+                v[q] += c * Tt[j, q]
+        if identity:
+            # rho += T u, Q = I - T X
+            for q in range(n):
+                rho[q] += v[q]
+            for p in range(n):
+                for q in range(n):
+                    Q[p, q] = 0.0
+                Q[p, p] = 1.0
+            for j in range(m):
+                for p in range(n):
+                    c = Tt[j, p]
+                    if c != 0.0:
+                        for q in range(n):
+                            Q[p, q] -= c * X[j, q]
+        else:
+            # rho += Q T u, Q -= (Q T) X
+            for p in range(n):
+                t = 0.0
+                for q in range(n):
+                    t += Q[p, q] * v[q]
+                rho[p] += t
+            for p in range(n):
+                for j in range(m):
+                    t = 0.0
+                    for q in range(n):
+                        t += Q[p, q] * Tt[j, q]
+                    QT[p, j] = t
+            for p in range(n):
+                for j in range(m):
+                    c = QT[p, j]
+                    if c != 0.0:
+                        for q in range(n):
+                            Q[p, q] -= c * X[j, q]
         identity = False
     if prefix >= L:
         rho_prefix[:] = rho
-    return rho, rho_prefix, ranks
+    return out
