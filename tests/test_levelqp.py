@@ -325,10 +325,12 @@ def test_bad_options_raise_problem_error(options):
     assert next(iter(options)) in str(error.value)
 
 
-def test_numba_and_numpy_kernels_agree_on_random_stacks():
+def test_numba_and_numpy_polish_agree_on_random_stacks():
+    """The Python cascade over daqp with the compiled and the numpy polish (the whole
+    compiled cascade of ``hqp`` is checked in tests/test_kernels_cascade.py)."""
     rng = np.random.default_rng(6)
-    numba_solver = tpqp.Solver("hqp", on_failure="return", kernel="numba")
-    numpy_solver = tpqp.Solver("hqp", on_failure="return", kernel="numpy")
+    numba_solver = tpqp.Solver("hqp-daqp", on_failure="return", kernel="numba")
+    numpy_solver = tpqp.Solver("hqp-daqp", on_failure="return", kernel="numpy")
     for _ in range(60):
         levels = mixed_stack(rng)
         a, b = numba_solver.solve(levels), numpy_solver.solve(levels)

@@ -295,9 +295,21 @@ class HierarchicalQP(Backend):
             ``INACCURATE`` at that level. Whether a row of a level is violated
             (fixed in the null space) or satisfied (held) is decided on the
             polished point. ``extras["polish"]`` records each QP's outcome.
-        kernel: ``"numba"`` (compiled polish, compiled on first use and
-            cached) or ``"numpy"`` (the readable reference).
+        kernel: ``"numba"`` (compiled on first use and cached, see
+            :meth:`warmup`) or ``"numpy"`` (the readable reference: the cascade
+            below in Python, polished in numpy). With ``"numba"`` the QP
+            solvers' answers are polished by the compiled polish; the ``hqp``
+            backend with its default solver runs the whole cascade in one
+            compiled call instead (:mod:`tpqp.kernels.cascade`: every level
+            QP solved by the compiled dense active-set method from its
+            feasible start, KKT-checked; paths ``qp:active-set``). A level
+            that kernel cannot certify reruns the solve on this Python path
+            with the QP solver and fallback (``extras["kernel_fallback"]``
+            says why).
     """
+
+    #: the exact path of this backend may run as one compiled call (``hqp``)
+    compiled_cascade = False
 
     defaults = {
         "solver": "daqp",
@@ -353,6 +365,14 @@ class HierarchicalQP(Backend):
                 )
         self._qp: dict[str, QPSolver] = {}
         self._polish_qp: Any = None
+        self._run_cascade: Any = None
+        #: the whole cascade runs compiled (hqp, kernel="numba", default solver)
+        self.compiled = (
+            type(self).compiled_cascade
+            and self.kernel == "numba"
+            and self.polish
+            and solver == type(self).defaults["solver"]
+        )
         #: an unpolished QP answer's row whose slack exceeds this is violated:
         #: fixed, not held (a polished answer uses a round-off bound instead)
         self.fix_threshold = 10 * self.profile.tol
@@ -402,6 +422,131 @@ class HierarchicalQP(Backend):
             from .transitions import solve_continuous
 
             return solve_continuous(self, levels, n)
+        if self.compiled:
+            return self._solve_compiled(levels, n)
+        return self._solve_python(levels, n)
+
+    def warmup(self) -> None:
+        """Compile (or load from numba's cache) this backend's kernels now.
+
+        The first solve with ``kernel="numba"`` otherwise pays it: a compile
+        into an empty numba cache takes about a minute on a loaded machine
+        (once per install: the machine code is cached next to the module), a
+        fresh process then imports numba and loads the cache in a few seconds
+        (``benchmarks/bench_cascade.py --compile``). A no-op with
+        ``kernel="numpy"`` or ``polish=False``.
+        """
+        if self.kernel != "numba" or not self.polish:
+            return
+        # a box, a conflicting equality level and a band: every kind of step runs
+        levels = [
+            Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], hard=True),
+            Level(np.array([[1.0, 1.0]]), [3.0]),
+            Level(np.array([[1.0, -1.0]]), lower=[0.5], upper=[0.7]),
+        ]
+        if self.compiled:
+            self._compiled_kernel()
+            self._solve_compiled(levels, 2)
+        else:
+            polish = self._polish_function()
+            H, f = np.eye(2), np.array([-2.0, 0.0])
+            C, lo, hi = np.eye(2), np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+            polish(H, f, C, lo, hi, np.zeros(2), np.zeros(2), 1e-9, 8, 60)
+
+    def _compiled_kernel(self) -> Any:
+        if self._run_cascade is None:
+            from ..kernels.cascade import run_cascade
+
+            self._run_cascade = run_cascade
+        return self._run_cascade
+
+    def _solve_compiled(self, levels: Sequence[Level], n: int) -> Solution:
+        """The whole cascade in one compiled call; the Python path if it cannot certify."""
+        from ..kernels.cascade import CASCADE_FAILURES, CASCADE_HARD_VIOLATED, PATH_NAMES
+
+        run = self._compiled_kernel()
+        count = len(levels)
+        offsets = np.zeros(count + 1, dtype=np.int64)
+        for k, level in enumerate(levels):
+            offsets[k + 1] = offsets[k] + level.m
+        if count:
+            J = np.ascontiguousarray(np.vstack([lv.J for lv in levels]), dtype=float)
+            lo = np.concatenate([lv.lower for lv in levels]).astype(float, copy=False)
+            hi = np.concatenate([lv.upper for lv in levels]).astype(float, copy=False)
+            act = np.concatenate([lv.activation for lv in levels]).astype(float, copy=False)
+        else:
+            J, lo, hi, act = np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0)
+        hard = np.array([lv.hard for lv in levels], dtype=np.bool_)
+        order = np.concatenate([np.flatnonzero(hard), np.flatnonzero(~hard)]).astype(np.int64)
+        act_tol = max(100 * self.profile.tol, 1e-9)
+        held_tol = 100 * self.profile.tol + 1e-9
+        y, status, failed, value, ranks, paths, calls, qp_time, polish = run(
+            J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
+            bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
+            float(self.profile.certify_tol),
+        )  # fmt: skip
+        records = [
+            {
+                "level": None if row[0] < 0 else int(row[0]),
+                "solver": "active-set",
+                "outcome": POLISH_CODES[int(row[1])],
+                "iterations": int(row[2]),
+                "active": int(row[3]),
+                "moved": float(row[4]),
+            }
+            for row in polish
+        ]
+        failed_at = None if failed < 0 else int(failed)
+        if status != 0 and status != CASCADE_HARD_VIOLATED:
+            # not certified by the compiled active set: the Python path decides
+            solution = self._solve_python(levels, n)
+            where = "minimum-norm step" if failed_at is None else f"level {failed_at}"
+            reason = CASCADE_FAILURES[int(status)]
+            if value:
+                reason += f" ({POLISH_CODES[int(value)]})"
+            solution.extras["kernel_fallback"] = {
+                "level": failed_at,
+                "reason": f"{where}: {reason}",
+            }
+            solution.extras["polish"] = records + list(solution.extras.get("polish", []))
+            solution.qp_time += float(qp_time)
+            solution.qp_calls += int(calls)
+            return solution
+        extras: dict[str, Any] = {
+            "paths": [PATH_NAMES[int(p)] for p in paths],
+            "order": [int(k) for k in order],
+            "fallbacks": [],
+            "polish": records,
+        }
+        rank_list: list[int | None] = [None if r < 0 else int(r) for r in ranks]
+        if status == CASCADE_HARD_VIOLATED:
+            return Solution(
+                ydot=y,
+                backend=self.name,
+                status=Status.INFEASIBLE,
+                options=dict(self.options),
+                ranks=rank_list,
+                failed_level=failed_at,
+                solver="active-set",
+                native_status=f"hard level violated by {value:.3g}",
+                partial=True,
+                qp_time=float(qp_time),
+                qp_calls=int(calls),
+                extras=extras,
+            )
+        extras["regularization"] = self.regularization
+        return Solution(
+            ydot=y,
+            backend=self.name,
+            options=dict(self.options),
+            ranks=rank_list,
+            qp_time=float(qp_time),
+            qp_calls=int(calls),
+            extras=extras,
+        )
+
+    def _solve_python(self, levels: Sequence[Level], n: int) -> Solution:
+        """The cascade in Python, level by level (the reference of the compiled one)."""
         order = [k for k, lv in enumerate(levels) if lv.hard]
         order += [k for k, lv in enumerate(levels) if not lv.hard]
         state = _Cascade(
@@ -783,6 +928,7 @@ class GenericHierarchicalQP(HierarchicalQP):
     """``hqp``: the cascade with the recommended defaults (daqp, quadprog fallback)."""
 
     defaults = {**HierarchicalQP.defaults, "fallback": "quadprog"}
+    compiled_cascade = True
 
 
 register_backend(

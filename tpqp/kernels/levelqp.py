@@ -272,6 +272,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):  # type: i
         # null-space method: C_W = U S V1^T, x = V1 S^-1 U^T b + V2 u
         if k:
             U, s, Vt = np.linalg.svd(CW, full_matrices=True)
+            U = np.ascontiguousarray(U)  # (compiled: one array layout in both branches)
             V1 = np.ascontiguousarray(Vt[:k].T)
             V2 = np.ascontiguousarray(Vt[k:].T)
             xb = V1 @ ((U.T @ bW) / s)

@@ -1,0 +1,175 @@
+"""The compiled cascade (tpqp/kernels/cascade.py) against the Python cascade it compiles.
+
+``hqp`` with ``kernel="numba"`` runs the whole cascade in one compiled call,
+every level QP solved by the compiled active-set method from its feasible
+start; ``kernel="numpy"`` is the Python cascade over daqp (quadprog fallback)
+with the numpy polish. Both end every level QP at an exact, KKT-checked point,
+so they must agree on the status and on ``ydot``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from problems import FUZZ_KINDS, fuzz_case
+
+import tpqp
+from tpqp import Level, Status
+
+pytest.importorskip("numba")
+pytest.importorskip("daqp")
+pytest.importorskip("quadprog")
+
+#: fuzz stacks per kind (7 kinds, 3 sizes): 7 * 3 * 48 = 1008 stacks
+SEEDS = range(48)
+SIZES = (3, 6, 13)
+
+
+@pytest.fixture(scope="module")
+def solvers() -> tuple[tpqp.Solver, tpqp.Solver]:
+    compiled = tpqp.Solver("hqp", on_failure="return", kernel="numba")
+    compiled.backend.warmup()
+    reference = tpqp.Solver("hqp", on_failure="return", kernel="numpy")
+    return compiled, reference
+
+
+def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
+    """Each level's violation ``||A (J y - clip(J y, l, u))||`` in row-norm units.
+
+    Computed here from the levels (not by the backend): the rows a level keeps
+    (activation > 0), each soft level divided by its largest row norm, each hard
+    row by its own norm, as the cascade measures them.
+    """
+    out = []
+    for level in levels:
+        keep = level.activation > 0
+        J, lo, hi = level.J[keep], level.lower[keep], level.upper[keep]
+        norms = np.linalg.norm(J, axis=1) if J.size else np.zeros(0)
+        if level.hard:
+            s = np.where(norms > 0, norms, 1.0)
+        else:
+            s = np.full(J.shape[0], norms.max() if norms.size and norms.max() > 0 else 1.0)
+        Jy = (J / s[:, None]) @ ydot
+        out.append(float(np.linalg.norm(Jy - np.clip(Jy, lo / s, hi / s))))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("kind", FUZZ_KINDS)
+def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, solvers):
+    """Same status; ``ydot`` to 1e-10 (relative to its size) where the optimum is unique.
+
+    The lexicographic minimum-norm optimum is unique, but each cascade holds a
+    satisfied row with a margin of 1e-10 and widens it by what its own exact
+    point left (round-off, about 1e-16): on a degenerate level (several optimal
+    faces) that freedom moves a lower level's minimizer by up to the square root
+    of the margin, so where ``ydot`` differs by more than 1e-10 the per-level
+    violations, computed here, must agree to 1e-9 instead. Stacks whose rows
+    overflow when squared (``extreme``) are compared in the same way, relative
+    to their size.
+    """
+    compiled, reference = solvers
+    unique = 0
+    for n in SIZES:
+        for seed in SEEDS:
+            case = fuzz_case(kind, n, seed)
+            a = compiled.solve(case.levels)
+            b = reference.solve(case.levels)
+            assert a.status is b.status, (case, a.native_status, b.native_status)
+            assert a.failed_level == b.failed_level, case
+            if a.status is not Status.SOLVED:
+                assert not a.ok and a.failed_level is not None, case
+                continue
+            assert np.isfinite(a.ydot).all(), case
+            scale = 1.0 + float(np.abs(b.ydot).max())
+            if np.abs(a.ydot - b.ydot).max() <= 1e-10 * scale:
+                unique += 1
+                continue
+            va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
+            np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale, err_msg=repr(case))
+    # the ydot comparison is not vacuous: a third of the stacks at least agree to 1e-10
+    assert unique >= len(SIZES) * len(SEEDS) // 3, unique
+
+
+def stack_of_tasks(seed: int = 0) -> list[Level]:
+    """30 variables: a box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows.
+
+    The equality rows conflict with the box: level 1 ends on a vertex region of
+    the box and, after it, the optimal set is a single point.
+    """
+    rng = np.random.default_rng(seed)
+    n = 30
+    c = rng.uniform(-1, 1, n)
+    levels = [Level(np.eye(n), lower=c - 0.01, upper=c + 0.01, name="box")]
+    for k, m in enumerate((3, 3, 6, 6)):
+        J = rng.standard_normal((m, n))
+        levels.append(Level(J, J @ c + rng.uniform(-5, 5, m), name=f"eq{k}"))
+    return levels
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(seed, solvers):
+    """Against the quadprog cascade (where quadprog solves every level: it calls some
+    of these level QPs inconsistent) and DAQP's one-shot hierarchy minimizing raw
+    violations (``raw_violations=True``; its default minimizes row-normalized ones,
+    another optimum here), to DAQP's tolerance."""
+    compiled, _ = solvers
+    levels = stack_of_tasks(seed)
+    a = compiled.solve(levels)
+    assert a.ok
+    assert all(path in ("qp:active-set", "closed-form") for path in a.extras["paths"])
+    b = tpqp.solve(levels, "hqp-quadprog", kernel="numpy", on_failure="return")
+    if b.ok:
+        np.testing.assert_allclose(a.ydot, b.ydot, atol=1e-9)
+    c = tpqp.solve(levels, "daqp-hier", raw_violations=True)
+    np.testing.assert_allclose(a.ydot, c.ydot, atol=1e-7)
+
+
+def test_an_infeasible_hard_level_fails_at_that_level(solvers):
+    compiled, reference = solvers
+    box = Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], hard=True, name="box")
+    out = Level(np.array([[1.0, 0.0]]), [2.0], hard=True, name="out")
+    task = Level(np.array([[0.0, 1.0]]), [0.5], name="task")
+    for solver in (compiled, reference):
+        solution = solver.solve([task, box, out])
+        assert solution.status is Status.INFEASIBLE
+        assert solution.failed_level == 2
+        assert "hard level violated by 1" in solution.native_status
+        # the last good point: the box solved, nothing else
+        np.testing.assert_allclose(solution.ydot, [0.0, 0.0], atol=1e-12)
+
+
+def test_compiled_solution_records_paths_polish_and_qp_counts(solvers):
+    compiled, _ = solvers
+    box = Level(np.eye(3), lower=-np.ones(3), upper=np.ones(3), hard=True, name="box")
+    eq = Level(np.array([[1.0, 1.0, 0.0]]), [3.0], name="eq")  # conflicts with the box
+    free = Level(np.array([[0.0, 0.0, 1.0]]), [0.25], name="free")  # closed form
+    solution = compiled.solve([box, eq, free])
+    assert solution.ok
+    np.testing.assert_allclose(solution.ydot, [1.0, 1.0, 0.25], atol=1e-12)
+    assert solution.extras["paths"] == ["satisfied", "qp:active-set", "closed-form"]
+    assert solution.qp_calls == 1
+    assert solution.qp_time >= 0.0
+    (record,) = solution.extras["polish"]
+    assert record["level"] == 1 and record["solver"] == "active-set"
+    assert record["outcome"].startswith(("polished", "exact"))
+    assert solution.ranks == [0, 1, 1]
+
+
+def test_other_solvers_and_numpy_kernel_stay_on_the_python_path():
+    assert tpqp.Solver("hqp").backend.compiled
+    assert not tpqp.Solver("hqp", kernel="numpy").backend.compiled
+    assert not tpqp.Solver("hqp", solver="quadprog").backend.compiled
+    assert not tpqp.Solver("hqp", polish=False).backend.compiled
+    assert not tpqp.Solver("hqp-daqp").backend.compiled
+
+
+def test_import_tpqp_does_not_load_the_compiled_cascade():
+    code = (
+        "import sys, tpqp; tpqp.Solver('hqp');"
+        "print('numba' in sys.modules, 'tpqp.kernels.cascade' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]

@@ -1,0 +1,502 @@
+"""The whole exact hierarchical-QP cascade in one compiled call (numba, ``cache=True``).
+
+:func:`run_cascade` is the level loop of :class:`tpqp.backends.hqp_.HierarchicalQP`
+(whose Python implementation, ``kernel="numpy"``, is the readable reference
+and the test oracle of this one) with every level QP solved by the dense
+active-set method of :func:`tpqp.kernels.levelqp.polish_qp`, compiled:
+
+- the levels arrive packed once: all rows stacked, ``J`` of shape (M, n), the
+  bounds and activations of shape (M,), and the level boundaries;
+- per level, in the order hard levels first: the rows that constrain
+  anything, scaled (a soft level by its largest row norm, a hard level row by
+  row); the equality rows' SVD in the free subspace; the closed-form steps
+  (least squares, a satisfied level, no freedom left); otherwise the level QP
+  in ``x = [z; w_I]`` (held rows of the higher levels and this level's
+  inequality rows with a slack each), solved from its feasible start ``x0``
+  (``z = 0`` with the rows' current slack) by the primal active-set method,
+  then proximal rounds that remove the bias of the Tikhonov term, all KKT
+  checked;
+- the level is fixed on that exact point: equality rows and violated
+  inequality rows (slack above round-off) by the null space, satisfied
+  inequality rows held;
+- a hard level whose optimal violation exceeds the tolerance ends the solve as
+  infeasible at that level; the final step minimizes ``||ydot||`` on what is
+  left.
+
+A QP the active-set method cannot certify (iteration limit, singular reduced
+Hessian), an answer that leaves the held rows, or a non-finite point ends the
+kernel with a code and the level; the backend then reruns the solve on its
+Python path (its QP solver and fallback), so such a stack is never reported
+solved by this kernel. Importing this module imports numba (and compiles or
+loads the machine code on first call); ``import tpqp`` never imports it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit, types
+
+from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
+from .levelqp_numba import polish_qp
+
+__all__ = [
+    "CASCADE_FAILURES",
+    "PATH_NAMES",
+    "run_cascade",
+]
+
+#: per-level path codes of :func:`run_cascade`
+PATH_NONE = 0
+PATH_EMPTY = 1
+PATH_CLOSED = 2
+PATH_SATISFIED = 3
+PATH_NO_FREEDOM = 4
+PATH_QP = 5
+PATH_NAMES = {
+    PATH_NONE: "",
+    PATH_EMPTY: "empty",
+    PATH_CLOSED: "closed-form",
+    PATH_SATISFIED: "satisfied",
+    PATH_NO_FREEDOM: "no freedom",
+    PATH_QP: "qp:active-set",
+}
+
+#: status codes of :func:`run_cascade`
+CASCADE_OK = 0
+CASCADE_HARD_VIOLATED = 1
+CASCADE_QP_FAILED = 2
+CASCADE_LEFT_HELD = 3
+CASCADE_NOT_FINITE = 4
+CASCADE_FAILURES = {
+    CASCADE_HARD_VIOLATED: "hard level violated",
+    CASCADE_QP_FAILED: "active-set QP not certified",
+    CASCADE_LEFT_HELD: "answer leaves the held constraints",
+    CASCADE_NOT_FINITE: "non-finite point",
+}
+
+# a monotonic clock callable from nopython code, for the time spent in QP solves
+_CLOCK_ID = getattr(time, "CLOCK_MONOTONIC", -1)
+if _CLOCK_ID >= 0:
+    _clock_gettime = types.ExternalFunction(
+        "clock_gettime",
+        types.int32(types.int32, types.voidptr),
+    )
+
+    @njit(cache=True)
+    def _now() -> float:  # pragma: no cover - compiled
+        ts = np.zeros(2, dtype=np.int64)
+        _clock_gettime(_CLOCK_ID, ts.ctypes.data)  # type: ignore[call-overload]
+        return float(ts[0]) + float(ts[1]) * 1e-9
+
+else:  # no clock_gettime (Windows): QP time is not measured inside the kernel
+
+    @njit(cache=True)
+    def _now() -> float:  # pragma: no cover - compiled
+        return 0.0
+
+
+@njit(cache=True)
+def _row_norms(J):
+    """Euclidean norm of every row, scaled by its largest entry first (no overflow)."""
+    m, n = J.shape
+    out = np.zeros(m)
+    for i in range(m):
+        big = 0.0
+        for j in range(n):
+            big = max(big, abs(J[i, j]))
+        if big > 0.0:
+            s = 0.0
+            for j in range(n):
+                v = J[i, j] / big
+                s += v * v
+            out[i] = big * np.sqrt(s)
+    return out
+
+
+@njit(cache=True)
+def _frobenius(J):
+    """``||J||_F`` scaled by the largest entry first (no overflow)."""
+    big = 0.0
+    m, n = J.shape
+    for i in range(m):
+        for j in range(n):
+            big = max(big, abs(J[i, j]))
+    if big == 0.0 or not np.isfinite(big):
+        return big
+    s = 0.0
+    for i in range(m):
+        for j in range(n):
+            v = J[i, j] / big
+            s += v * v
+    return big * np.sqrt(s)
+
+
+@njit(cache=True)
+def _held_holds(G, hlo, hhi, nh, y, slack):
+    """Every held row holds at ``y`` within ``slack``."""
+    n = y.shape[0]
+    for i in range(nh):
+        v = 0.0
+        for j in range(n):
+            v += G[i, j] * y[j]
+        if v < hlo[i] - slack or v > hhi[i] + slack:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _held_include(G, hlo, hhi, nh, y):
+    """Widen the held bounds so that ``y`` satisfies them (solver round-off)."""
+    n = y.shape[0]
+    for i in range(nh):
+        v = 0.0
+        for j in range(n):
+            v += G[i, j] * y[j]
+        hlo[i] = min(hlo[i], v)
+        hhi[i] = max(hhi[i], v)
+
+
+@njit(cache=True)
+def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
+    """Held rows in ``z``: ``lo - G y <= (G Z) z <= hi - G y``, constant rows dropped."""
+    Gh = np.ascontiguousarray(G[:nh])
+    C = Gh @ Z
+    Gy = Gh @ y
+    r = Z.shape[1]
+    keep = np.zeros(nh, dtype=np.bool_)
+    count = 0
+    for i in range(nh):
+        s = 0.0
+        for j in range(r):
+            s += C[i, j] * C[i, j]
+        if s > row_tol * row_tol:
+            keep[i] = True
+            count += 1
+    Ck = np.zeros((count, r))
+    lo = np.zeros(count)
+    hi = np.zeros(count)
+    q = 0
+    for i in range(nh):
+        if keep[i]:
+            Ck[q] = C[i]
+            lo[q] = hlo[i] - Gy[i]
+            hi[q] = hhi[i] - Gy[i]
+            q += 1
+    return Ck, lo, hi
+
+
+@njit(cache=True)
+def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
+    """Solve a level QP from its feasible start; ``(x, code, iterations, active)``.
+
+    The primal active-set method of ``polish_qp`` (its phase 1 from the working
+    set at ``x0``, then phase 2), then, on a level QP (``unbias``), up to three
+    proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
+    the Python path's polish does; a round that cannot be certified is not
+    taken.
+    """
+    iterations = 20 * (C.shape[0] + H.shape[0]) + 20
+    x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 8, iterations)
+    if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and unbias and regularization > 0.0:
+        for _ in range(3):
+            shifted = f.copy()
+            for j in range(r):
+                shifted[j] -= regularization * x[j]
+            xr, c2, it2, _a = polish_qp(H, shifted, C, lo, hi, x, x0, act_tol, 8, 20 * H.shape[0])
+            used += it2
+            if c2 != POLISH_OK and c2 != POLISH_ACTIVE_SET:
+                break
+            step = np.abs(xr - x).max() if xr.shape[0] else 0.0
+            x = xr
+            scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
+            if step <= 1e-14 * scale:
+                break
+    return x, code, used, active
+
+
+@njit(cache=True)
+def run_cascade(
+    J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
+    hold_margin, act_tol, held_tol, certify_tol,
+):  # fmt: skip
+    """Run the exact cascade on packed levels (see the module docstring).
+
+    Args:
+        J: every level's rows stacked, shape (M, n), C-contiguous.
+        lo_all, hi_all: bounds, shape (M,) (``-inf``/``+inf`` allowed).
+        act_all: activations, shape (M,).
+        offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, shape (L + 1,).
+        hard: whether each level is hard, shape (L,).
+        order: the order in which the levels are solved (hard first), shape (L,).
+        rtol: rank tolerance relative to a level's Frobenius norm.
+        regularization: ``epsilon``, the weight of ``||z||^2`` in a level QP.
+        weighted: weight each row's slack cost by its activation.
+        hold_margin: how far a held row may move past its optimal slack.
+        act_tol: rows this close to a bound start in the active set.
+        held_tol: how far a QP answer may leave a held row.
+        certify_tol: largest violation of a hard level that counts as feasible.
+
+    Returns:
+        ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
+        polish)``: the point (the last good one on a failure), the status
+        (:data:`CASCADE_FAILURES`, 0 solved), the level that failed (-1: the
+        minimum-norm step or none), a value that goes with the status (the
+        hard violation, or the polish code of a failed QP), each level's rank
+        (-1 if not reached) and path code (:data:`PATH_NAMES`), the number of
+        QPs solved, the time spent in them [s], and one row per QP: level (-1
+        for the minimum-norm step), polish code, iterations, final working-set
+        size, and how far the answer is from the feasible start.
+    """
+    M, n = J.shape
+    L = offsets.shape[0] - 1
+    y = np.zeros(n)
+    Z = np.eye(n)
+    G = np.zeros((M + 1, n))
+    hlo = np.zeros(M + 1)
+    hhi = np.zeros(M + 1)
+    nh = 0
+    ranks = np.full(L, -1, dtype=np.int64)
+    paths = np.zeros(L, dtype=np.int64)
+    polish = np.zeros((L + 1, 5))
+    npolish = 0
+    qp_calls = 0
+    qp_time = 0.0
+    for oi in range(L):
+        k = order[oi]
+        start, stop = offsets[k], offsets[k + 1]
+        # --- select the rows that constrain anything, scaled -------------------
+        m = 0
+        for i in range(start, stop):
+            if act_all[i] > 0.0 and (np.isfinite(lo_all[i]) or np.isfinite(hi_all[i])):
+                m += 1
+        if m == 0:
+            ranks[k] = 0
+            paths[k] = PATH_EMPTY
+            continue
+        Jl = np.zeros((m, n))
+        lo = np.zeros(m)
+        hi = np.zeros(m)
+        a = np.zeros(m)
+        q = 0
+        for i in range(start, stop):
+            if act_all[i] > 0.0 and (np.isfinite(lo_all[i]) or np.isfinite(hi_all[i])):
+                Jl[q] = J[i]
+                lo[q] = lo_all[i]
+                hi[q] = hi_all[i]
+                a[q] = act_all[i]
+                q += 1
+        norms = _row_norms(Jl)
+        if hard[k]:
+            for i in range(m):
+                if norms[i] > 0.0:
+                    Jl[i] /= norms[i]
+                    lo[i] /= norms[i]
+                    hi[i] /= norms[i]
+        else:
+            biggest = norms.max()
+            if biggest > 0.0 and biggest != 1.0:
+                Jl /= biggest
+                lo /= biggest
+                hi /= biggest
+        row_tol = rtol * _frobenius(Jl)
+        # --- split equality and inequality rows ---------------------------------
+        me = 0
+        for i in range(m):
+            if lo[i] == hi[i]:
+                me += 1
+        mi = m - me
+        Je = np.zeros((me, n))
+        be = np.zeros(me)
+        we = np.ones(me)
+        Ji = np.zeros((mi, n))
+        li = np.zeros(mi)
+        ui = np.zeros(mi)
+        wi = np.ones(mi)
+        qe = 0
+        qi = 0
+        for i in range(m):
+            if lo[i] == hi[i]:
+                Je[qe] = Jl[i]
+                be[qe] = lo[i]
+                we[qe] = a[i]
+                qe += 1
+            else:
+                Ji[qi] = Jl[i]
+                li[qi] = lo[i]
+                ui[qi] = hi[i]
+                wi[qi] = a[i]
+                qi += 1
+        r = Z.shape[1]
+        Aw = Je @ Z
+        bw = be - Je @ y
+        if weighted:
+            for i in range(me):
+                Aw[i] *= we[i]
+                bw[i] *= we[i]
+        # SVD of the (weighted) equality rows in the free subspace: the closed-form
+        # step and, afterwards, the null space that fixes them
+        rank = 0
+        U = np.zeros((me, me))
+        s = np.zeros(0)
+        Vt = np.eye(r)
+        if me > 0 and r > 0:
+            Uf, s, Vtf = np.linalg.svd(Aw, full_matrices=True)
+            U, Vt = np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
+            for j in range(s.shape[0]):
+                if s[j] > row_tol:
+                    rank += 1
+        ranks[k] = rank
+        have = False
+        y_new = y
+        if mi == 0 and r > 0:
+            coef = (np.ascontiguousarray(U[:, :rank]).T @ bw) / s[:rank]
+            z = np.ascontiguousarray(Vt[:rank]).T @ coef
+            candidate = y + Z @ z
+            if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
+                y_new = candidate
+                have = True
+                paths[k] = PATH_CLOSED
+        elif me == 0:
+            Jy = Ji @ y
+            inside = True
+            for i in range(mi):
+                if Jy[i] < li[i] or Jy[i] > ui[i]:
+                    inside = False
+            if inside:
+                have = True
+                paths[k] = PATH_SATISFIED
+        if not have and r == 0:
+            have = True
+            paths[k] = PATH_NO_FREEDOM
+        if not have:
+            # --- the level QP in x = [z; w_I] ----------------------------------
+            paths[k] = PATH_QP
+            nx = r + mi
+            H = np.zeros((nx, nx))
+            Hz = Aw.T @ Aw
+            for j in range(r):
+                Hz[j, j] += regularization
+            H[:r, :r] = Hz
+            for i in range(mi):
+                H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weighted else 1.0
+            f = np.zeros(nx)
+            f[:r] = -(Aw.T @ bw)
+            Ch, hl, hh = _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)
+            nc = Ch.shape[0]
+            C = np.zeros((nc + mi, nx))
+            C[:nc, :r] = Ch
+            Jy = Ji @ y
+            C[nc:, :r] = Ji @ Z
+            for i in range(mi):
+                C[nc + i, r + i] = -1.0
+            lo_q = np.concatenate((hl, li - Jy))
+            hi_q = np.concatenate((hh, ui - Jy))
+            x0 = np.zeros(nx)
+            for i in range(mi):
+                x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+            t0 = _now()
+            x, code, used, active = _solve_qp(
+                H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r
+            )
+            qp_time += _now() - t0
+            qp_calls += 1
+            polish[npolish, 0] = k
+            polish[npolish, 1] = code
+            polish[npolish, 2] = used
+            polish[npolish, 3] = active
+            polish[npolish, 4] = np.abs(x - x0).max() if nx else 0.0
+            npolish += 1
+            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+                return (y, CASCADE_QP_FAILED, k, float(code), ranks, paths, qp_calls,
+                        qp_time, polish[:npolish])  # fmt: skip
+            y_new = y + Z @ np.ascontiguousarray(x[:r])
+            if not _held_holds(G, hlo, hhi, nh, y_new, held_tol):
+                return (y, CASCADE_LEFT_HELD, k, 0.0, ranks, paths, qp_calls, qp_time,
+                        polish[:npolish])  # fmt: skip
+            _held_include(G, hlo, hhi, nh, y_new)
+        # --- fix the level at its optimum (the point is exact) -----------------
+        if rank > 0:
+            Z = Z @ np.ascontiguousarray(Vt[rank:]).T
+        if mi > 0:
+            Jy = Ji @ y_new
+            ymax = np.abs(y_new).max()
+            violated = np.zeros(mi, dtype=np.bool_)
+            nv = 0
+            for i in range(mi):
+                w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+                threshold = 1e-9 * (1.0 + np.abs(Ji[i]).sum() * ymax)
+                if abs(w) > threshold:
+                    violated[i] = True
+                    nv += 1
+            if nv > 0 and Z.shape[1] > 0:
+                Jv = np.zeros((nv, n))
+                q = 0
+                for i in range(mi):
+                    if violated[i]:
+                        Jv[q] = Ji[i]
+                        q += 1
+                _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
+                rv = 0
+                for j in range(sv.shape[0]):
+                    if sv[j] > row_tol:
+                        rv += 1
+                Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
+            for i in range(mi):
+                if not violated[i]:
+                    G[nh] = Ji[i]
+                    hlo[nh] = li[i] - hold_margin
+                    hhi[nh] = ui[i] + hold_margin
+                    nh += 1
+        if hard[k]:
+            slack = 0.0
+            if mi > 0:
+                Jy = Ji @ y_new
+                for i in range(mi):
+                    w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+                    slack += w * w
+            slack = np.sqrt(slack)
+            residual = 0.0
+            if me > 0:
+                e = Je @ y_new - be
+                residual = np.sqrt((e * e).sum())
+            worst = max(slack, residual)
+            if worst > certify_tol:
+                return (y, CASCADE_HARD_VIOLATED, k, worst, ranks, paths, qp_calls,
+                        qp_time, polish[:npolish])  # fmt: skip
+        y = y_new
+    # --- the remaining freedom minimizes ||ydot|| --------------------------------
+    r = Z.shape[1]
+    if r > 0:
+        candidate = y - Z @ (Z.T @ y)
+        if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
+            y = candidate
+        else:
+            C, lo_q, hi_q = _held_in_subspace(G, hlo, hhi, nh, y, Z, 1e-12)
+            H = np.eye(r)
+            f = Z.T @ y
+            x0 = np.zeros(r)
+            t0 = _now()
+            x, code, used, active = _solve_qp(H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r)
+            qp_time += _now() - t0
+            qp_calls += 1
+            polish[npolish, 0] = -1
+            polish[npolish, 1] = code
+            polish[npolish, 2] = used
+            polish[npolish, 3] = active
+            polish[npolish, 4] = np.abs(x).max()
+            npolish += 1
+            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+                return (y, CASCADE_QP_FAILED, -1, float(code), ranks, paths, qp_calls,
+                        qp_time, polish[:npolish])  # fmt: skip
+            y_new = y + Z @ x
+            if not _held_holds(G, hlo, hhi, nh, y_new, held_tol):
+                return (y, CASCADE_LEFT_HELD, -1, 0.0, ranks, paths, qp_calls, qp_time,
+                        polish[:npolish])  # fmt: skip
+            y = y_new
+    for j in range(n):
+        if not np.isfinite(y[j]):
+            return (y, CASCADE_NOT_FINITE, -1, 0.0, ranks, paths, qp_calls, qp_time,
+                    polish[:npolish])  # fmt: skip
+    return y, CASCADE_OK, -1, 0.0, ranks, paths, qp_calls, qp_time, polish[:npolish]
