@@ -173,3 +173,46 @@ def test_import_tpqp_does_not_load_the_compiled_cascade():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_a_level_the_kernel_cannot_certify_reruns_on_the_python_path(solvers):
+    """The kernel's failure codes (here one injected at level 1) hand the solve to the
+    Python cascade (daqp, quadprog fallback); the answer records why."""
+    from tpqp.kernels.cascade import CASCADE_QP_FAILED, run_cascade
+    from tpqp.kernels.levelqp import POLISH_MAX_ITER
+
+    def failing(*args):
+        y, _, _, _, ranks, paths, calls, qp_time, polish = run_cascade(*args)
+        return (
+            y,
+            CASCADE_QP_FAILED,
+            1,
+            float(POLISH_MAX_ITER),
+            ranks,
+            paths,
+            calls,
+            qp_time,
+            polish,
+        )
+
+    backend = tpqp.Solver("hqp", on_failure="return").backend
+    backend._run_cascade = failing
+    box = Level(np.eye(3), lower=-np.ones(3), upper=np.ones(3), hard=True, name="box")
+    eq = Level(np.array([[1.0, 1.0, 0.0]]), [3.0], name="eq")
+    solution = backend.solve([box, eq], 3)
+    assert solution.ok
+    np.testing.assert_allclose(solution.ydot, [1.0, 1.0, 0.0], atol=1e-12)
+    assert solution.extras["paths"] == ["satisfied", "qp:daqp"]
+    fallback = solution.extras["kernel_fallback"]
+    assert fallback["level"] == 1
+    assert "active-set QP not certified" in fallback["reason"]
+    assert "did not finish" in fallback["reason"]
+    assert solution.qp_calls == 2  # the kernel's QP and daqp's
+
+
+def test_warmup_compiles_the_cascade_kernel(solvers):
+    from tpqp.kernels.cascade import run_cascade
+
+    assert run_cascade.signatures  # compiled (or loaded from the cache) by the fixture
+    tpqp.Solver("hqp", kernel="numpy").backend.warmup()  # a no-op
+    tpqp.Solver("hqp-daqp").backend.warmup()  # the compiled polish only

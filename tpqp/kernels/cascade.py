@@ -191,14 +191,15 @@ def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
 def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
     """Solve a level QP from its feasible start; ``(x, code, iterations, active)``.
 
-    The primal active-set method of ``polish_qp`` (its phase 1 from the working
-    set at ``x0``, then phase 2), then, on a level QP (``unbias``), up to three
+    The primal active-set method of ``polish_qp`` from ``x0`` (its phase 2 at
+    once: rounds of phase 1 from the working set at ``x0`` cost 10-20 % more
+    on the benchmark stacks), then, on a level QP (``unbias``), up to three
     proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
     the Python path's polish does; a round that cannot be certified is not
     taken.
     """
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
-    x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 8, iterations)
+    x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 0, iterations)
     if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and unbias and regularization > 0.0:
         for _ in range(3):
             shifted = f.copy()
