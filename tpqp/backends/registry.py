@@ -11,7 +11,6 @@ which keeps ``import tpqp`` light.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -20,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError, SolverFailed, TpqpError
 from ..level import Level, as_hierarchy, validate_hierarchy
 from ..profiles import Profile, get_profile
@@ -30,6 +30,7 @@ __all__ = [
     "BackendSpec",
     "check_profile",
     "register_backend",
+    "unregister_backend",
     "available_backends",
     "missing_backends",
     "get_spec",
@@ -167,7 +168,7 @@ class BackendSpec:
     @property
     def available(self) -> bool:
         """All required modules are importable."""
-        return all(_module_available(module) for module in self.requires)
+        return all(module_available(module) for module in self.requires)
 
     def create(self, **options: Any) -> Backend:
         """Instantiate the backend with ``options`` on top of the fixed ones.
@@ -197,19 +198,46 @@ class BackendSpec:
 
 
 _REGISTRY: dict[str, BackendSpec] = {}
-_MODULES: dict[str, bool] = {}
-
-
-def _module_available(module: str) -> bool:
-    if module not in _MODULES:
-        _MODULES[module] = importlib.util.find_spec(module) is not None
-    return _MODULES[module]
 
 
 def register_backend(spec: BackendSpec) -> BackendSpec:
-    """Add ``spec`` to the registry (a later spec of the same name replaces it)."""
+    """Add a backend to the registry; return ``spec``.
+
+    A later spec of the same name replaces the earlier one (built-ins
+    included). Registering imports nothing: the spec's ``requires`` are
+    looked up, not imported, and an uninstalled backend is listed by
+    :func:`missing_backends`. Example::
+
+        class Zero(tpqp.Backend):
+            def solve(self, levels, n):
+                return tpqp.Solution(ydot=np.zeros(n), backend=self.name)
+
+        tpqp.register_backend(tpqp.BackendSpec("zero", Zero, "always zero"))
+        tpqp.solve(levels, "zero")
+        tpqp.unregister_backend("zero")
+
+    Raises:
+        TpqpError: ``spec`` is not a :class:`BackendSpec`.
+    """
+    if not isinstance(spec, BackendSpec):
+        raise TpqpError(f"register_backend takes a BackendSpec, got {type(spec).__name__}")
     _REGISTRY[spec.name] = spec
     return spec
+
+
+def unregister_backend(name: str) -> BackendSpec:
+    """Remove the backend ``name`` from the registry; return its spec.
+
+    Solvers already built keep working; new ones can no longer be created.
+
+    Raises:
+        BackendNotFound: no backend of that name is registered.
+    """
+    try:
+        return _REGISTRY.pop(name)
+    except KeyError:
+        known = ", ".join(_REGISTRY)
+        raise BackendNotFound(f"unknown backend {name!r}; registered: {known}") from None
 
 
 def available_backends() -> list[str]:
@@ -234,7 +262,7 @@ def get_spec(name: str) -> BackendSpec:
     if spec is None:
         raise BackendNotFound(f"unknown backend {name!r}; installed backends: {installed}")
     if not spec.available:
-        missing = ", ".join(m for m in spec.requires if not _module_available(m))
+        missing = ", ".join(m for m in spec.requires if not module_available(m))
         raise BackendNotFound(
             f"backend {name!r} needs {missing}, which is not installed: "
             f"pip install 'tpqp[{spec.extra}]'; installed backends: {installed}"
