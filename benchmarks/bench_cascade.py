@@ -3,9 +3,9 @@
 Two problems, as in ``benchmarks/bench_hqp.py``:
 
 - the 41-row hierarchy: 13 variables, a hard box and 6 levels of 2-7 mixed
-  rows (step 0 of ``StackSequence(seed)``, seeds 0..K-1);
+  rows (step 0 of ``tpqp.problems.DriftingStack(seed)``, seeds 0..K-1);
 - the 30-variable stack of tasks: a box of 30 narrow intervals, then 3, 3, 6
-  and 6 equality rows (``stack_of_tasks(seed)``).
+  and 6 equality rows (``tpqp.problems.stack_of_tasks(seed)``).
 
 Methods, each a reusable ``tpqp.Solver`` (warmed up first) except the last:
 
@@ -43,10 +43,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_hqp import StackSequence, stack_of_tasks  # noqa: E402
-
 import tpqp  # noqa: E402
+from tpqp.problems import DriftingStack, stack_of_tasks  # noqa: E402
 
 METHODS: list[tuple[str, str, dict]] = [
     ("hqp", "hqp", {}),
@@ -76,7 +74,7 @@ def one_shot(levels: list[tpqp.Level]) -> Callable[[], object]:
 
 def problems(stacks: int) -> dict[str, list[list[tpqp.Level]]]:
     return {
-        "41-row hierarchy (n=13)": [StackSequence(s).levels(0) for s in range(stacks)],
+        "41-row hierarchy (n=13)": [DriftingStack(s).levels(0) for s in range(stacks)],
         "stack of tasks (n=30)": [stack_of_tasks(s) for s in range(stacks)],
     }
 

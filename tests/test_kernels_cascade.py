@@ -14,10 +14,10 @@ import sys
 
 import numpy as np
 import pytest
-from problems import FUZZ_KINDS, fuzz_case
 
 import tpqp
 from tpqp import Level, Status
+from tpqp.problems import FUZZ_KINDS, fuzz_case, stack_of_tasks
 
 pytest.importorskip("numba")
 pytest.importorskip("daqp")
@@ -93,28 +93,14 @@ def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, solver
     assert unique >= len(SIZES) * len(SEEDS) // 3, unique
 
 
-def stack_of_tasks(seed: int = 0) -> list[Level]:
-    """30 variables: a box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows.
-
-    The equality rows conflict with the box: level 1 ends on a vertex region of
-    the box and, after it, the optimal set is a single point.
-    """
-    rng = np.random.default_rng(seed)
-    n = 30
-    c = rng.uniform(-1, 1, n)
-    levels = [Level(np.eye(n), lower=c - 0.01, upper=c + 0.01, name="box")]
-    for k, m in enumerate((3, 3, 6, 6)):
-        J = rng.standard_normal((m, n))
-        levels.append(Level(J, J @ c + rng.uniform(-5, 5, m), name=f"eq{k}"))
-    return levels
-
-
 @pytest.mark.parametrize("seed", range(5))
 def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(seed, solvers):
-    """Against the quadprog cascade (where quadprog solves every level: it calls some
-    of these level QPs inconsistent) and DAQP's one-shot hierarchy minimizing raw
-    violations (``raw_violations=True``; its default minimizes row-normalized ones,
-    another optimum here), to DAQP's tolerance."""
+    """A box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows: after level 1
+    the optimal set is a single point. Against the quadprog cascade (where quadprog
+    solves every level: it calls some of these level QPs inconsistent) and DAQP's
+    one-shot hierarchy minimizing raw violations (``raw_violations=True``; its
+    default minimizes row-normalized ones, another optimum here), to DAQP's
+    tolerance."""
     compiled, _ = solvers
     levels = stack_of_tasks(seed)
     a = compiled.solve(levels)
