@@ -13,6 +13,7 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 import numpy as np
 
@@ -238,7 +239,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 PROGRESS_EVERY = 15.0
 
 
-def _progress(label: str):  # type: ignore[no-untyped-def]
+def _progress(label: str):
     """A progress callback: a tqdm bar on a terminal, a line every PROGRESS_EVERY s otherwise."""
     import time
 
@@ -390,7 +391,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_failures(rows) -> None:  # type: ignore[no-untyped-def]
+def _print_failures(rows) -> None:
     """Every failed run and every run with solver failures, named with its reason."""
     bad = [r for r in rows if r["status"] != "completed" or r["failures"]]
     if not bad:
@@ -404,7 +405,7 @@ def _print_failures(rows) -> None:  # type: ignore[no-untyped-def]
         )
 
 
-def _headline(rows, scenarios) -> str:  # type: ignore[no-untyped-def]
+def _headline(rows, scenarios) -> str:
     from .recommend import recommend
 
     if not rows:
@@ -495,7 +496,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_metrics(path: str, comparison) -> None:  # type: ignore[no-untyped-def]
+def _write_metrics(path: str, comparison) -> None:
     import csv
     import json
 
@@ -515,7 +516,7 @@ def _write_metrics(path: str, comparison) -> None:  # type: ignore[no-untyped-de
         raise TpqpError(f"cannot write {path!r}: {exc}") from None
 
 
-def _plot_runs(path: str, comparison) -> None:  # type: ignore[no-untyped-def]
+def _plot_runs(path: str, comparison) -> None:
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -553,7 +554,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: ``tpqp: error: ...`` and exit status 2."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"tpqp: error: {message} (see: {self.prog} --help)\n")
 
 

@@ -6,6 +6,11 @@ so that callers who only guard against bad values still catch it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .solution import Solution
+
 
 class TpqpError(ValueError):
     """Base class of every tpqp exception."""
@@ -50,7 +55,7 @@ class SolverFailed(TpqpError):
         level: int | None = None,
         solver: str | None = None,
         status: str | None = None,
-        solution: object | None = None,
+        solution: Solution | None = None,
     ) -> None:
         super().__init__(message)
         self.level = level

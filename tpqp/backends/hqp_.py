@@ -611,6 +611,7 @@ class HierarchicalQP(Backend):
         unsolved = result.status is not Status.SOLVED
         if result.x is None or (unsolved and not self.polish):
             return None, path, self._failure(state, k, solver, result.status, result.native)
+        x: np.ndarray | None
         x = result.x
         if self.polish:
             x, reason = self._polished(state, k, qp, x, solver)
@@ -700,6 +701,7 @@ class HierarchicalQP(Backend):
 
     def _polish_function(self) -> Any:
         if self._polish_qp is None:
+            polish_qp: Any  # a numba dispatcher or its numpy reference
             if self.kernel == "numba":
                 from ..kernels.levelqp_numba import polish_qp
             else:

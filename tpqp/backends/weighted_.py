@@ -35,6 +35,7 @@ point satisfies the hard rows (a solver that returned a wrong, often huge,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -170,7 +171,7 @@ class WeightedQP(Backend):
             extras["closed_form"] = True
         else:
             result = self.qp.solve(H, f, C, lo, hi, slot="weighted")
-        common = {
+        common: dict[str, Any] = {
             "backend": self.name,
             "options": dict(self.options),
             "qp_time": float(getattr(result, "time", 0.0) or 0.0),

@@ -736,6 +736,7 @@ def _scenario_section(scenario: str, rows: list[dict[str, Any]], directory: Path
     if plotter is None:
         return lines
 
+    link: str | None
     timed = [g for g in shown if g.timed]
     if timed:
         link = _box_plot(plotter, timed, f"{scenario}: warm median per step across seeds",

@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -84,7 +84,8 @@ def _with_profile(backend: str, profile: str, extra: Mapping[str, Any]) -> dict[
 
 def options_text(options: Mapping[str, Any] | None) -> str:
     """The ``options`` column: ``key=value`` pairs sorted by key, ``;``-separated."""
-    return ";".join(f"{k}={options[k]!r}" for k in sorted(options or {}))
+    options = options or {}
+    return ";".join(f"{k}={options[k]!r}" for k in sorted(options))
 
 
 def run_conditions(plant: str | None, coordination: bool) -> dict[str, Any]:
@@ -479,7 +480,8 @@ def merge_unit(
 def save_traces(directory: Path, traces: Mapping[str, Mapping[str, np.ndarray]]) -> None:
     """Write each trace as ``directory/traces/<name>`` (``np.savez_compressed``)."""
     for name, arrays in traces.items():
-        np.savez_compressed(directory / "traces" / name, **arrays)
+        # Any: no trace field is called allow_pickle (savez_compressed's keyword)
+        np.savez_compressed(directory / "traces" / name, **cast(Mapping[str, Any], arrays))
 
 
 def run_bench(
@@ -597,9 +599,10 @@ def run_bench(
                     todo.append((scenario, seed, wanted))
     if skipped and notify is not None:
         notify(f"{skipped} runs already in {out}/results.csv skipped (--rerun runs them again)")
-    settings = {"profile": profile, "steps": steps, "sample_every": int(sample_every),
-                "warmup": int(warmup), "plant": plant,
-                "coordination": bool(coordination)}  # fmt: skip
+    settings: dict[str, Any] = {
+        "profile": profile, "steps": steps, "sample_every": int(sample_every),
+        "warmup": int(warmup), "plant": plant, "coordination": bool(coordination),
+    }  # fmt: skip
     if workers is not None or scheduler is not None:
         from .distributed import run_units
 

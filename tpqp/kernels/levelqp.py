@@ -131,7 +131,7 @@ class LevelQP:
         """``1/2 x^T H x + f^T x``."""
         return qp_cost(self.H, self.f, x)
 
-    def to_qpsolvers(self):  # type: ignore[no-untyped-def]
+    def to_qpsolvers(self):
         """The same QP as a :class:`qpsolvers.Problem` (rows split into ``G x <= h``)."""
         import qpsolvers
 
@@ -148,7 +148,7 @@ def qp_cost(H: NDArray[np.float64], f: NDArray[np.float64], x: NDArray[np.float6
     return float(0.5 * (x @ (H @ x)) + f @ x)
 
 
-def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):  # type: ignore[no-untyped-def]
+def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     """Polish a QP answer on its active set (see the module docstring).
 
     Phase 1 corrects the working set guessed at the solver's answer ``x`` for

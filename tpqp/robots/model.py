@@ -22,6 +22,8 @@ fixed-base arm has ``ydot = qdot`` and nothing to swap.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
@@ -149,7 +151,8 @@ class RobotModel:
                 f"[0, {len(self.model.frames)})"
             )
         try:
-            return self._frame_ids[frame]
+            # a bool or any other non-name fails the lookup (KeyError/TypeError)
+            return self._frame_ids[cast(str, frame)]
         except (KeyError, TypeError):
             raise FrameNotFound(str(frame), self.name, list(self._frame_ids)) from None
 

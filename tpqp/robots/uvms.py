@@ -76,6 +76,7 @@ class UVMS(RobotModel):
     """
 
     has_vehicle = True
+    _eta: NDArray[np.float64] | None  # computed when asked for
 
     def __init__(
         self,
@@ -198,7 +199,7 @@ class UVMS(RobotModel):
         return np.concatenate((c[:3], rpy)), c[7:].copy()
 
     def _on_configuration(self) -> None:
-        self._eta: NDArray[np.float64] | None = None  # computed when asked for
+        self._eta = None
 
 
 def load_uvms(variant: str = "uvms7") -> UVMS:

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from ..backends import Solver
 from ..exceptions import SolverFailed, TpqpError
-from ..solution import Status, residuals, violations
+from ..solution import Solution, Status, residuals, violations
 from .coordination import ANALYTIC_BACKENDS, arm_levels, joint_velocity_level
 from .plant import Plant, make_plant
 from .scenarios import ActionSwitch, Scenario, make_scenario
@@ -378,6 +378,7 @@ class Run:
             self._level_names = [level.name for level in problem.levels]
         self._record_state(problem)
         failure = None
+        solution: Solution | None
         start = time.perf_counter_ns()
         try:
             solution = self.solver.solve(problem.levels)
@@ -398,6 +399,7 @@ class Run:
                 failure = f"step {k} (t = {t:.3f} s): {self.backend} returned {status.value}"
             self._messages.append((k, failure))
             ydot = np.zeros(robot.n)
+        assert ydot is not None  # solved implies it; zeros otherwise
         if self.hook is not None:
             self.hook(k, problem, solution)
         scale = float(np.min(self._limits / np.maximum(np.abs(ydot), 1e-300)))
@@ -507,7 +509,7 @@ class Run:
             backend=self.backend,
             seed=scenario.seed,
             dt=dt,
-            t=dt * np.arange(states),
+            t=dt * np.arange(states, dtype=np.float64),
             configuration=np.array(self._configurations),
             ydot=self._ydot[:run].copy(),
             applied=self._applied[:run].copy(),

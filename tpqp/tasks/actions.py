@@ -89,7 +89,7 @@ class ActionManager:
     ) -> None:
         if len(actions) == 0:
             raise TaskError("ActionManager: give at least one action")
-        self.actions = {}
+        self.actions: dict[str, Action] = {}
         for action in actions:
             if not isinstance(action, Action):
                 raise TaskError(f"ActionManager: {action!r} is not an Action")
@@ -104,6 +104,7 @@ class ActionManager:
                 "(tasks are never cut on and off)"
             )
         self.duration = duration
+        self._ramp: Callable[[float], float | np.ndarray]
         if callable(ramp):
             self._ramp = ramp
         elif ramp in RAMPS:

@@ -335,7 +335,7 @@ class EqualityTask(Task):
     def _target(self) -> NDArray[np.float64]:
         return self.target
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x):
         xdot = self._saturate(self.gain * (self._target() - x))
         return xdot, _ones(x.shape[0]), xdot, xdot
 
@@ -447,7 +447,7 @@ class InequalityTask(Task):
         self._no_lower.flags.writeable = False
         self._no_upper.flags.writeable = False
 
-    def _check_thresholds(self, minimum, maximum, band) -> None:  # type: ignore[no-untyped-def]
+    def _check_thresholds(self, minimum, maximum, band) -> None:
         if (minimum == np.inf).any() or (maximum == -np.inf).any():
             raise TaskError(f"{self._label()}: minimum may not be +inf nor maximum -inf")
         if (minimum > maximum).any():
@@ -471,7 +471,7 @@ class InequalityTask(Task):
             x, _ = self._evaluate(robot)
             self._check_rows(x.shape[0])
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x):
         if self._m == 1:
             return self._objective_scalar(float(x[0]))
         gain = self.gain
@@ -512,7 +512,7 @@ class InequalityTask(Task):
                 upper = np.where(self._has_max, upper, np.inf)
         return xdot, activation, lower, upper
 
-    def _objective_scalar(self, x: float):  # type: ignore[no-untyped-def]
+    def _objective_scalar(self, x: float):
         """Same as the vector path for one row, in Python floats (faster)."""
         gain, band = self.gain, float(self.band[0])
         x_min, x_max = float(self.minimum[0]), float(self.maximum[0])
@@ -580,10 +580,10 @@ class VelocityTask(Task):
                 f"got shape {self._rate_spec.shape}"
             ) from None
 
-    def _evaluate(self, robot):  # type: ignore[no-untyped-def]
+    def _evaluate(self, robot):
         J = self._velocity_jacobian(robot)
         return np.zeros(J.shape[0]), J
 
-    def _objective(self, x):  # type: ignore[no-untyped-def]
+    def _objective(self, x):
         xdot = self._saturate(self.rate)
         return xdot, _ones(x.shape[0]), xdot, xdot
