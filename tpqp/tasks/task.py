@@ -475,6 +475,7 @@ class InequalityTask(Task):
         if self._m == 1:
             return self._objective_scalar(float(x[0]))
         gain = self.gain
+        below: bool | np.ndarray
         if self._mode == "min":
             below = True
             activation = _raised_cosine((x - self._minimum_finite) / self.band)
