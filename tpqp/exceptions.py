@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # at run time a cycle: solution -> level -> exceptions
     from .solution import Solution
 
 
@@ -61,4 +61,4 @@ class SolverFailed(TpqpError):
         self.level = level
         self.solver = solver
         self.status = status
-        self.solution = solution
+        self.solution: Solution | None = solution
