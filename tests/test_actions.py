@@ -59,9 +59,14 @@ def mission(robot, ramp="raised_cosine"):
         robot=robot,
     )
     named = dict(
-        safety=safety, attitude=attitude, vehicle=vehicle, heading=heading,
-        arm_fixed=arm_fixed, tool=tool, tool_rot=tool_rot,
-    )  # fmt: skip
+        safety=safety,
+        attitude=attitude,
+        vehicle=vehicle,
+        heading=heading,
+        arm_fixed=arm_fixed,
+        tool=tool,
+        tool_rot=tool_rot,
+    )
     return manager, stack, named
 
 

@@ -119,7 +119,7 @@ def lagging():
             backend,
             coordination=coordination,
             on_failure="continue",
-        )  # fmt: skip
+        )
         for backend in ("icat", "hqp-daqp")
         for coordination in (False, True)
     }

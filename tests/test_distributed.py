@@ -44,9 +44,12 @@ def cluster():
     from tpqp.bench.distributed import WORKER_ENV
 
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
         env=WORKER_ENV,
-    ) as local:  # fmt: skip
+    ) as local:
         yield local
 
 
@@ -76,11 +79,16 @@ def test_local_cluster_gives_the_in_process_rows(in_process, tmp_path, capsys):
 
 def test_external_scheduler_gives_the_same_rows(cluster, in_process, tmp_path):
     rows = runner.run_bench(
-        SCENARIOS[:1], BACKENDS, out=tmp_path, seeds=[1], steps=STEPS,
+        SCENARIOS[:1],
+        BACKENDS,
+        out=tmp_path,
+        seeds=[1],
+        steps=STEPS,
         scheduler=cluster.scheduler_address,
-    )  # fmt: skip
-    reference = {k: v for k, v in comparable(in_process[1]).items() if k[0] == SCENARIOS[0]
-                 and k[3] == 1}  # fmt: skip
+    )
+    reference = {
+        k: v for k, v in comparable(in_process[1]).items() if k[0] == SCENARIOS[0] and k[3] == 1
+    }
     assert comparable(rows) == reference
     # every worker that ran a unit has its BLAS/OpenMP pools at one thread
     with distributed.Client(cluster) as client:
@@ -114,9 +122,14 @@ def test_killed_worker_yields_every_row_exactly_once(cluster, in_process, tmp_pa
     thread.start()
     try:
         rows = runner.run_bench(
-            SCENARIOS, BACKENDS, out=tmp_path, seeds=[0, 1], steps=STEPS,
-            scheduler=cluster.scheduler_address, timeout=60,
-        )  # fmt: skip
+            SCENARIOS,
+            BACKENDS,
+            out=tmp_path,
+            seeds=[0, 1],
+            steps=STEPS,
+            scheduler=cluster.scheduler_address,
+            timeout=60,
+        )
     finally:
         thread.join()
     assert killed, "no worker was seen running a unit"
@@ -138,16 +151,26 @@ def test_interrupted_campaign_resumes_without_duplicates(cluster, in_process, tm
 
     with pytest.raises(KeyboardInterrupt):
         runner.run_bench(
-            SCENARIOS, BACKENDS, out=tmp_path, seeds=[0, 1], steps=STEPS,
-            scheduler=cluster.scheduler_address, progress=interrupt,
-        )  # fmt: skip
+            SCENARIOS,
+            BACKENDS,
+            out=tmp_path,
+            seeds=[0, 1],
+            steps=STEPS,
+            scheduler=cluster.scheduler_address,
+            progress=interrupt,
+        )
     partial, _ = load_results(tmp_path)  # the finished unit was written
     assert 2 <= len(partial) < 8 and len(partial) % 2 == 0
     notes = []
     rows = runner.run_bench(
-        SCENARIOS, BACKENDS, out=tmp_path, seeds=[0, 1], steps=STEPS,
-        scheduler=cluster.scheduler_address, notify=notes.append,
-    )  # fmt: skip
+        SCENARIOS,
+        BACKENDS,
+        out=tmp_path,
+        seeds=[0, 1],
+        steps=STEPS,
+        scheduler=cluster.scheduler_address,
+        notify=notes.append,
+    )
     assert notes and notes[0].startswith(f"{len(partial)} runs already")
     on_disk, _ = load_results(tmp_path)
     keys = [(r["scenario"], r["backend"], r["profile"], r["seed"]) for r in on_disk]
@@ -199,16 +222,25 @@ def test_unreachable_scheduler_is_a_one_line_error(kind, tmp_path, capsys):
 def test_sweep_rows_equal_runs_with_the_option_given(cluster, tmp_path):
     values = (0.001, 0.1)
     rows = runner.run_bench(
-        ["uvms-reach"], ["icat", "tp"], out=tmp_path / "sweep", seeds=[0], steps=STEPS,
-        sweep={"icat": {"reg_threshold": list(values)}}, scheduler=cluster.scheduler_address,
-    )  # fmt: skip
+        ["uvms-reach"],
+        ["icat", "tp"],
+        out=tmp_path / "sweep",
+        seeds=[0],
+        steps=STEPS,
+        sweep={"icat": {"reg_threshold": list(values)}},
+        scheduler=cluster.scheduler_address,
+    )
     labels = sorted(r["backend"] for r in rows)
     assert labels == ["icat[reg_threshold=0.001]", "icat[reg_threshold=0.1]", "tp"]
     for value in values:  # each variant equals a plain run with that option
         plain = runner.run_bench(
-            ["uvms-reach"], ["icat"], out=tmp_path / str(value), seeds=[0], steps=STEPS,
+            ["uvms-reach"],
+            ["icat"],
+            out=tmp_path / str(value),
+            seeds=[0],
+            steps=STEPS,
             options={"icat": {"reg_threshold": value}},
-        )  # fmt: skip
+        )
         (variant,) = [r for r in rows if r["backend"] == f"icat[reg_threshold={value!r}]"]
         (reference,) = comparable(plain).values()
         (got,) = comparable([variant]).values()
@@ -222,24 +254,31 @@ def test_sweep_rows_equal_runs_with_the_option_given(cluster, tmp_path):
 
 def test_option_sets_are_the_cartesian_product():
     points = runner.option_sets(
-        ["icat", "tp"], {"icat": {"eta": 0.5}},
+        ["icat", "tp"],
+        {"icat": {"eta": 0.5}},
         {"icat": {"reg_threshold": [0.001, 0.01], "reg_max": [0.1, 0.2, 0.3]}},
-    )  # fmt: skip
+    )
     labels = [label for point in points for label, _, _ in point]
     assert len(labels) == len(set(labels)) == 2 * 3 + 1  # tp once
     assert points[0][0] == (
-        "icat[reg_max=0.1,reg_threshold=0.001]", "icat",
+        "icat[reg_max=0.1,reg_threshold=0.001]",
+        "icat",
         {"eta": 0.5, "reg_threshold": 0.001, "reg_max": 0.1},
-    )  # fmt: skip
+    )
     combos = {(o["reg_threshold"], o["reg_max"]) for p in points for _, b, o in p if b == "icat"}
     assert combos == {(t, m) for t in (0.001, 0.01) for m in (0.1, 0.2, 0.3)}
 
 
 @pytest.mark.parametrize(
     ("text", "seeds"),
-    [("4", [0, 1, 2, 3]), ("0-3", [0, 1, 2, 3]), ("3,7,11", [3, 7, 11]),
-     ("2-4,9,3", [2, 3, 4, 9]), ("5-5", [5])],
-)  # fmt: skip
+    [
+        ("4", [0, 1, 2, 3]),
+        ("0-3", [0, 1, 2, 3]),
+        ("3,7,11", [3, 7, 11]),
+        ("2-4,9,3", [2, 3, 4, 9]),
+        ("5-5", [5]),
+    ],
+)
 def test_seed_ranges_and_lists(text, seeds):
     assert cli._seeds(text) == seeds
 
@@ -260,19 +299,30 @@ def test_bad_sweeps_are_usage_errors(tmp_path):
         ("icat:nope=1,2", "has no option 'nope'"),
         ("tp:pinv=dls", "not in this run"),
         ("icat:reg_threshold=0.1,0.1", "repeated"),
-    ]:  # fmt: skip
+    ]:
         with pytest.raises(cli.UsageError, match=words):
             cli._bench_setup(cli.build_parser().parse_args([*base, "--sweep", sweep]))
     with pytest.raises(cli.UsageError, match="exclude each other"):
-        cli._bench_setup(cli.build_parser().parse_args(
-            [*base, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]))  # fmt: skip
+        cli._bench_setup(
+            cli.build_parser().parse_args(
+                [*base, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]
+            )
+        )
 
 
 def test_baseline_ratio_only_within_a_host():
     def row(backend, host, median):
-        return {"scenario": "s", "backend": backend, "profile": "-", "seed": 0,
-                "status": "completed", "warm_median_s": median, "host": host,
-                "ratio_to_baseline": math.nan, "baseline": ""}  # fmt: skip
+        return {
+            "scenario": "s",
+            "backend": backend,
+            "profile": "-",
+            "seed": 0,
+            "status": "completed",
+            "warm_median_s": median,
+            "host": host,
+            "ratio_to_baseline": math.nan,
+            "baseline": "",
+        }
 
     existing = {("s", "icat", "-", 0): row("icat", "a", 2.0)}
     new = {("s", "tp", "-", 0): row("tp", "b", 3.0), ("s", "hqp", "-", 0): row("hqp", "b", 6.0)}
@@ -317,6 +367,12 @@ def test_report_compares_times_within_a_host(in_process, tmp_path):
 def test_scheduler_without_workers_is_an_error(tmp_path):
     with distributed.LocalCluster(n_workers=0, dashboard_address=None) as empty:
         with pytest.raises(runner.TpqpError, match="has no worker after 1 s"):
-            runner.run_bench(["uvms-reach"], ["icat"], out=tmp_path, steps=5,
-                             scheduler=empty.scheduler_address, timeout=1)  # fmt: skip
+            runner.run_bench(
+                ["uvms-reach"],
+                ["icat"],
+                out=tmp_path,
+                steps=5,
+                scheduler=empty.scheduler_address,
+                timeout=1,
+            )
     assert not (tmp_path / "results.csv").exists()

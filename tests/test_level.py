@@ -281,8 +281,15 @@ def test_split_levels_matches_the_constructor_and_owns_its_arrays():
     start = 0
     for k, level in enumerate(levels):
         stop = start + sizes[k]
-        ref = Level(J_[start:stop], V[0, start:stop], V[1, start:stop], V[2, start:stop],
-                    V[3, start:stop], bool(k == 0), "abcd"[k])  # fmt: skip
+        ref = Level(
+            J_[start:stop],
+            V[0, start:stop],
+            V[1, start:stop],
+            V[2, start:stop],
+            V[3, start:stop],
+            bool(k == 0),
+            "abcd"[k],
+        )
         for a, b in zip(_fields(level), _fields(ref), strict=True):
             np.testing.assert_array_equal(a, b)
             assert not a.flags.writeable and a.flags.c_contiguous

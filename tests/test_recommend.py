@@ -34,8 +34,12 @@ def seeds(backend, times, **changes):
 
 def test_family_by_name():
     assert [family(b) for b in ("tp", "hqp-daqp", "daqp-hier", "icat", "weighted-osqp")] == [
-        "strict", "strict", "strict", "regularized", "soft",
-    ]  # fmt: skip
+        "strict",
+        "strict",
+        "strict",
+        "regularized",
+        "soft",
+    ]
 
 
 def test_bootstrap_ci_against_a_direct_resampling():
