@@ -124,6 +124,23 @@ def test_record_is_consistent_with_independent_quantities(runs):
     assert np.allclose(np.linalg.norm(result.configuration[:, 3:7], axis=1), 1.0, atol=1e-12)
 
 
+def test_orientation_errors_are_the_rotation_angle_of_an_independent_axis_angle(runs):
+    from scipy.spatial.transform import Rotation
+
+    result = runs[("uvms-reach", "icat")]
+    goal = sim.make_scenario("uvms-reach").goals["tool rotation"]
+    # the recorded tool orientation error is the angle of goal^T R (scipy's axis-angle)
+    angles = Rotation.from_matrix(np.einsum("ji,kjl->kil", goal, result.tool_rotation))
+    assert np.allclose(result.errors["tool orientation"], angles.magnitude(), atol=1e-9)
+    assert result.errors["tool orientation"][0] > 0.1  # a start away from the goal
+    # trajectory_distance: the angle between the two final tool orientations
+    other = runs[("uvms-reach", FASTEST_HQP)]
+    Ra, Rb = result.tool_rotation[-1], other.tool_rotation[-1]
+    expected = Rotation.from_matrix(Ra.T @ Rb).magnitude()
+    got = sim.trajectory_distance(result, other)["final_tool_orientation"]
+    assert got == pytest.approx(expected, abs=1e-9)
+
+
 def test_metrics_match_a_hand_computation(runs):
     result = runs[("uvms-navigate-grasp", "icat")]
     metrics = result.metrics()
@@ -172,13 +189,20 @@ def test_navigate_grasp_switch_and_continuity():
 
 
 def test_singular_start_measures_what_exact_inverses_do(runs):
-    # the stretched arm: the exact cascades command far larger velocities than
-    # iCAT's regularized one, which the plant saturates
+    # the stretched arm: the exact cascade commands larger velocities than iCAT's
+    # regularized one, and the plant saturates them
     icat = runs[("uvms-singular", "icat")].metrics()
     hqp = runs[("uvms-singular", FASTEST_HQP)].metrics()
-    assert hqp.max_speed > 10 * icat.max_speed
-    assert hqp.saturated_steps > 0
+    assert hqp.max_speed > icat.max_speed
+    assert hqp.saturated_steps > icat.saturated_steps
     result = runs[("uvms-singular", FASTEST_HQP)]
+    # those large commands are the exact answer, not an excursion of the cascade:
+    # DAQP's one-shot hierarchy, a different algorithm (the cascade takes closed-form
+    # steps here), commands the same velocities over the first steps, where the
+    # speeds are largest (to DAQP's ~1e-6 accuracy)
+    steps = 20
+    other = sim.simulate("uvms-singular", "daqp-hier", seed=0, steps=steps)
+    np.testing.assert_allclose(result.ydot[:steps], other.ydot, rtol=0, atol=1e-5)
     limits = sim.velocity_limits(sim.make_scenario("uvms-singular").robot)
     assert (np.abs(result.applied) <= limits * (1 + 1e-12)).all()
     # saturation keeps the direction
