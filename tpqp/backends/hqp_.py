@@ -701,8 +701,8 @@ class HierarchicalQP(Backend):
         return x, used
 
     def _polish_function(self) -> Any:
+        polish_qp: Any  # a numba dispatcher or its numpy reference
         if self._polish_qp is None:
-            polish_qp: Any  # a numba dispatcher or its numpy reference
             if self.kernel == "numba":
                 from ..kernels.levelqp_numba import polish_qp
             else:
