@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,8 @@ from .exceptions import TaskError
 from .task import Task
 
 __all__ = ["Action", "ActionManager"]
+
+_EXACT_ENDS = tuple(RAMPS.values())  # ramps known to map 0 -> 0.0 and 1 -> 1.0 exactly
 
 
 class Action:
@@ -104,7 +107,7 @@ class ActionManager:
                 "(tasks are never cut on and off)"
             )
         self.duration = duration
-        self._ramp: Callable[[float], float | np.ndarray]
+        self._ramp: Callable[[float], Any]
         if callable(ramp):
             self._ramp = ramp
         elif ramp in RAMPS:
@@ -128,6 +131,8 @@ class ActionManager:
 
     def _progress(self, t: float) -> float:
         s = min(max((t - self.switch_time) / self.duration, 0.0), 1.0)  # not np.clip: slow
+        if (s == 0.0 or s == 1.0) and self._ramp in _EXACT_ENDS:
+            return s  # before or after the ramp: the shipped ramps give 0 and 1 exactly
         return float(self._ramp(np.float64(s)))
 
     def switch(self, name: str, t: float) -> None:

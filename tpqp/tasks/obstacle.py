@@ -11,7 +11,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._util import check_vector
 from .exceptions import TaskError
-from .geometry import skew
+from .geometry import so3
+from .robot import Robot
 from .task import Category, InequalityTask
 
 __all__ = ["Obstacle", "BodySphere", "ObstacleAvoidanceTask"]
@@ -58,8 +59,8 @@ class ObstacleAvoidanceTask(InequalityTask):
     One row per (body sphere, obstacle) pair, body-major:
     ``x = ||p - c|| - r_body - r_obstacle`` (surface-to-surface distance [m]),
     with ``p = p_f + wRf offset`` the sphere centre. For a point of the rigid
-    body ``v_P = v_f + omega x (wRf offset)`` (notes, "Points attached to a
-    rigid space"), hence ``J = n^T (J_v - [wRf offset x] J_omega)`` with
+    body ``v_P = v_f + omega x (wRf offset)`` (the velocity of a point fixed
+    to a rigid body), hence ``J = n^T (J_v - [wRf offset x] J_omega)`` with
     ``n = (p - c) / ||p - c||``.
 
     Args:
@@ -107,7 +108,7 @@ class ObstacleAvoidanceTask(InequalityTask):
             radius = _radius(body.radius, owner, f"body {k} radius")
             self.bodies.append(BodySphere(body.frame, radius, tuple(offset)))
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fids = [
             robot.frame_id(body.frame if body.frame is not None else robot.tool_frame)
             for body in self.bodies
@@ -116,7 +117,8 @@ class ObstacleAvoidanceTask(InequalityTask):
         self._body_radii = np.array([body.radius for body in self.bodies])
         self._check_rows(len(self.bodies) * len(self.obstacle_radii))
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        skew = so3().skew
         xs, rows = [], []
         for fid, offset, radius in zip(self._fids, self._offsets, self._body_radii, strict=True):
             R, p_f = robot.frame_pose(fid)

@@ -9,7 +9,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._util import check_flag, check_rotation, check_vector
 from .exceptions import TaskError
-from .geometry import log3, rotation_vector_rate_matrix
+from .geometry import rotation_error
+from .robot import Robot
 from .task import Category, EqualityTask
 
 __all__ = ["ToolPositionTask", "ToolOrientationTask"]
@@ -45,11 +46,11 @@ class ToolPositionTask(EqualityTask):
         """Set the goal position [m], shape (3,)."""
         self.target = check_vector(goal, "goal", self._label(), 3, error=TaskError)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return robot.frame_pose(self._fid)[1].copy(), robot.frame_jacobian(self._fid)[:3]
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return robot.frame_pose(self._fid)[1], robot.frame_jacobian(self._fid)[:3]
 
 
 class ToolOrientationTask(EqualityTask):
@@ -58,7 +59,7 @@ class ToolOrientationTask(EqualityTask):
     ``x = rho = log(wRt wRg^T)``, the rotation vector (world axes) that takes
     the goal frame ``<g>`` onto the tool frame ``<t>``; the goal is
     ``x0 = 0`` and the reference rate ``-gain rho``. Its exact derivative
-    (notes, "Derivative of rotation vector") is
+    (rotation vectors: ``docs/maths/tasks.md``) is
 
     .. math:: \\dot\\rho = [n n^T + N(\\theta)]\\, \\omega_t = L(\\rho) J_\\omega \\dot y
 
@@ -101,13 +102,9 @@ class ToolOrientationTask(EqualityTask):
         """Set the goal rotation ``wRg``, shape (3, 3)."""
         self.goal = check_rotation(goal, "goal", self._label(), error=TaskError)
 
-    def _bind(self, robot: Any) -> None:
+    def _bind(self, robot: Robot) -> None:
         self._fid = robot.frame_id(self.frame if self.frame is not None else robot.tool_frame)
 
-    def _evaluate(self, robot: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        R = robot.frame_pose(self._fid)[0]
-        rho = log3(R @ self.goal.T)
-        J_w = robot.frame_jacobian(self._fid)[3:]
-        if self.exact_jacobian:
-            return rho, rotation_vector_rate_matrix(rho) @ J_w
-        return rho, J_w
+    def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        R, J = robot.frame_pose(self._fid)[0], robot.frame_jacobian(self._fid)
+        return rotation_error(R, self.goal, J[3:], self.exact_jacobian)
