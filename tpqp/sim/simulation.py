@@ -346,7 +346,7 @@ class Run:
             backend=self.backend,
             seed=scenario.seed,
             dt=dt,
-            t=dt * np.arange(states),
+            t=dt * np.arange(states, dtype=np.float64),
             configuration=np.array(self._configurations),
             ydot=self._ydot[:run].copy(),
             applied=self._applied[:run].copy(),
