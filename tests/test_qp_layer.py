@@ -214,11 +214,21 @@ def test_highs_status_is_read_not_guessed():
         assert result.status is Status.SOLVED, result.native
 
 
-TIME_LIMITED = ["osqp", "clarabel", "highs", "scs", "cvxpy"]
+#: what each solver reports when the time limit given to one call stops it
+TIME_LIMITED = {
+    "osqp": Status.TIME_LIMIT,
+    "clarabel": Status.TIME_LIMIT,
+    "highs": Status.TIME_LIMIT,
+    "daqp": Status.TIME_LIMIT,
+    "proxqp": Status.TIME_LIMIT,
+    "scs": Status.INACCURATE,  # SCS: "solved inaccurate (iteration or time limit reached)"
+    "cvxpy": Status.MAX_ITER,  # cvxpy: "user_limit", iteration or time limit
+}
 
 
 @pytest.mark.parametrize("solver", [s for s in TIME_LIMITED if s in INSTALLED])
-def test_time_limit_reaches_the_solver(solver):
+def test_time_limit_of_one_call_reaches_the_solver(solver):
+    """The limit given to a call, not the profile's (1 s here), stops the native solver."""
     rng = np.random.default_rng(6)
     n = 120
     A = rng.standard_normal((n, n))
@@ -226,10 +236,75 @@ def test_time_limit_reaches_the_solver(solver):
     C = rng.standard_normal((n, n))
     lo, hi = -np.abs(rng.standard_normal(n)), np.abs(rng.standard_normal(n))
     f = rng.standard_normal(n) * 10
-    profile = Profile("instant", 1e-10, 1e-8, 10**6, time_limit=1e-6)
-    result = QPSolver(solver, profile).solve(H, f, C, lo, hi)
-    assert result.status in (Status.MAX_ITER, Status.INACCURATE), (solver, result.native)
+    qp = QPSolver(solver, Profile("precise", 1e-10, 1e-8, 10**6, time_limit=1.0))
+    result = qp.solve(H, f, C, lo, hi, time_limit=1e-6)
+    assert result.status is TIME_LIMITED[solver], (solver, result.native)
     assert "time" in result.native or "limit" in result.native, result.native
+
+
+@pytest.mark.parametrize("solver", INSTALLED)
+def test_no_time_left_calls_no_solver(solver, monkeypatch):
+    qp = QPSolver(solver)
+
+    def called(*args):
+        raise AssertionError("the native solver was called with no time left")
+
+    monkeypatch.setattr(qp, "_solve", called)
+    for left in (0.0, -1.0):
+        result = qp.solve(
+            np.eye(2), np.zeros(2), np.eye(2), -np.ones(2), np.ones(2), time_limit=left
+        )
+        assert result.status is Status.TIME_LIMIT and result.x is None, result
+
+
+def _qp_stack() -> list[Level]:
+    """A hard box (satisfied at 0), then a level of inequalities 0 does not meet (a QP)."""
+    return [
+        Level(np.eye(4), lower=-np.ones(4), upper=np.ones(4), hard=True, name="box"),
+        Level([[1.0, 1.0, 0.0, 0.0], [0.0, 1.0, 1.0, 0.0]], lower=[3.0, 0.5], upper=[4.0, 1.0]),
+        Level(np.eye(4)[2:], [0.3, -0.2], name="posture"),
+        tpqp.minimum_velocity_level(4),
+    ]
+
+
+@pytest.mark.parametrize("backend", [b for b in tpqp.available_backends() if b.startswith("hqp")])
+def test_spent_time_limit_fails_the_level_that_needs_a_qp(backend):
+    """The profile's time limit bounds the whole solve: with none left, the level
+    that needs the first QP fails with TIME_LIMIT, named in the status and the error."""
+    instant = Profile("instant", 1e-7, 1e-5, 10000, time_limit=1e-9)
+    levels = _qp_stack()
+    solution = tpqp.solve(levels, backend, profile=instant, on_failure="return")
+    assert solution.status is Status.TIME_LIMIT, (backend, solution.status, solution.native_status)
+    assert solution.failed_level == 1 and solution.partial
+    assert "level 1" in solution.native_status and "per solve" in solution.native_status
+    np.testing.assert_array_equal(solution.ydot, np.zeros(4))  # level 0 held at 0
+    with pytest.raises(tpqp.SolverFailed, match="time_limit") as info:
+        tpqp.solve(levels, backend, profile=instant)
+    assert info.value.level == 1
+
+
+@pytest.mark.parametrize("backend", ["hqp-osqp", "hqp-clarabel", "weighted-osqp"])
+def test_every_qp_of_a_solve_gets_the_time_left(backend, monkeypatch):
+    """One deadline per solve: each QP call is given what is left of the profile's limit."""
+    if backend not in tpqp.available_backends():
+        pytest.skip(f"{backend} not installed")
+    given: list[float] = []
+    original = QPSolver.solve
+
+    def recording(self, H, f, C, lo, hi, slot=None, time_limit=None):
+        given.append(time_limit)
+        return original(self, H, f, C, lo, hi, slot, time_limit)
+
+    monkeypatch.setattr(QPSolver, "solve", recording)
+    profile = Profile("timed", 1e-7, 1e-5, 10000, time_limit=30.0)
+    solver = tpqp.Solver(backend, profile=profile)
+    for _ in range(2):  # the second solve starts a new deadline
+        given.clear()
+        solution = solver.solve(_qp_stack())
+        assert solution.ok
+        assert given and all(t is not None and 0.0 < t <= 30.0 for t in given), given
+        assert all(b < a for a, b in zip(given, given[1:], strict=False)), given
+        assert 30.0 - given[-1] <= solution.solve_time
 
 
 def test_proxqp_time_limit_stops_its_iterations(monkeypatch):
@@ -239,6 +314,7 @@ def test_proxqp_time_limit_stops_its_iterations(monkeypatch):
     import tpqp.qp.proxqp_ as proxqp_
 
     monkeypatch.setattr(proxqp_, "CHUNK", 1)
+    monkeypatch.setattr(proxqp_, "FIRST", 1)
     rng = np.random.default_rng(7)
     n = 30
     A = rng.standard_normal((n, n))
@@ -247,7 +323,7 @@ def test_proxqp_time_limit_stops_its_iterations(monkeypatch):
     lo, hi = -np.abs(rng.standard_normal(n)), np.abs(rng.standard_normal(n))
     profile = Profile("instant", 1e-12, 1e-8, 10**6, time_limit=1e-9)
     result = QPSolver("proxqp", profile).solve(H, rng.standard_normal(n) * 10, C, lo, hi)
-    assert result.status is Status.MAX_ITER
+    assert result.status is Status.TIME_LIMIT
     done = int(result.native.split("after ")[1].split()[0])
     assert "time limit" in result.native and done < 10**6
     # with time to spare, the chunks continue to the answer (quadprog's, exact)

@@ -35,7 +35,9 @@ class Profile:
         certify_tol: tolerance of :func:`tpqp.certify` for solutions computed
             at this accuracy (the cascade compounds solver errors over levels).
         max_iter: iteration limit given to iterative solvers.
-        time_limit: time limit of one QP [s], for the solvers that take one.
+        time_limit: time limit of one solve [s], shared by every QP of the solve
+            (each QP is given the time left, in the settings of the solvers that
+            take a time limit).
     """
 
     name: str

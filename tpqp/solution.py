@@ -70,8 +70,10 @@ class Status(enum.Enum):
     SOLVED = "solved"
     #: the solver stopped on a "solved inaccurate" or "almost solved" status
     INACCURATE = "inaccurate"
-    #: iteration or time limit reached
+    #: iteration limit reached
     MAX_ITER = "max_iter"
+    #: the time limit of the solve (the profile's ``time_limit``) reached
+    TIME_LIMIT = "time_limit"
     #: a hard level (or a constraint set) is infeasible
     INFEASIBLE = "infeasible"
     #: the answer holds NaN or infinity

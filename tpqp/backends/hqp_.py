@@ -398,6 +398,8 @@ class HierarchicalQP(Backend):
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
         # continuous task transitions (tpqp/backends/transitions.py) wrap the strict cascade
         inner = getattr(self, "_strict_pass", False)  # set by transitions.solve_continuous
+        if not inner:  # one deadline per solve, shared by every QP of every cascade pass
+            self._deadline = time.perf_counter() + self.profile.time_limit
         if self.options["transitions"] == "continuous" and not inner:
             from .transitions import solve_continuous
 
@@ -597,13 +599,17 @@ class HierarchicalQP(Backend):
         slot: Any = "minimum norm" if k is None else k
         result = self._run(state, solver, qp, slot)
         path = f"qp:{solver}"
-        if result.status is not Status.SOLVED:
+        if result.status is not Status.SOLVED and result.status is not Status.TIME_LIMIT:
             # x0 is feasible by construction, so a failure here is the solver's,
             # not the problem's: retry with proximal iterations from that point
             state.fallbacks.append((k, result.native))
             result = self._proximal(state, solver, qp, slot)
             path = f"qp:{solver}+proximal"
         fallback = self.options["fallback"]
+        if result.status is Status.TIME_LIMIT:  # no retry can help: the solve's time is spent
+            where = "the minimum-norm step" if k is None else f"level {k}"
+            native = f"{result.native} ({self.profile.time_limit:g} s per solve, at {where})"
+            return None, path, self._failure(state, k, solver, result.status, native)
         if result.status is not Status.SOLVED and fallback is not None:
             state.fallbacks.append((k, result.native))
             result = self._run(state, fallback, qp, slot)
@@ -711,7 +717,10 @@ class HierarchicalQP(Backend):
         """One QP solver call, timed and counted; unpolished, an answer worse than ``x0``
         is refused."""
         start = time.perf_counter()
-        result = self._qp_solver(solver).solve(qp.H, qp.f, qp.C, qp.lo, qp.hi, slot=slot)
+        left = self._deadline - start  # the time left of this solve
+        result = self._qp_solver(solver).solve(
+            qp.H, qp.f, qp.C, qp.lo, qp.hi, slot=slot, time_limit=left
+        )
         elapsed = time.perf_counter() - start
         native_time = float(getattr(result, "time", 0.0) or 0.0)
         state.qp_time += native_time if native_time > 0.0 else elapsed

@@ -34,6 +34,7 @@ point satisfies the hard rows (a solver that returned a wrong, often huge,
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -112,6 +113,7 @@ class WeightedQP(Backend):
         return weights, epsilon
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        deadline = time.perf_counter() + self.profile.time_limit  # the whole solve's
         weights, epsilon = self.weights(levels)
         Hy = epsilon * np.eye(n)
         fy = np.zeros(n)
@@ -169,7 +171,8 @@ class WeightedQP(Backend):
             result = _unconstrained(H, f)
             extras["closed_form"] = True
         else:
-            result = self.qp.solve(H, f, C, lo, hi, slot="weighted")
+            left = deadline - time.perf_counter()
+            result = self.qp.solve(H, f, C, lo, hi, slot="weighted", time_limit=left)
         common = {
             "backend": self.name,
             "options": dict(self.options),

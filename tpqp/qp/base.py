@@ -48,7 +48,9 @@ def classify_native_status(text: str) -> Status:
     low = text.lower().replace("_", " ")
     if "inaccurate" in low or "almost" in low or "closest" in low:
         return Status.INACCURATE
-    if "iter" in low or "time" in low:
+    if "time" in low:
+        return Status.TIME_LIMIT
+    if "iter" in low:
         return Status.MAX_ITER
     if "infeasible" in low or "inconsistent" in low:
         return Status.INFEASIBLE
@@ -75,6 +77,17 @@ class Adapter:
         self.profile = profile
         self.settings: dict[str, Any] = facts.settings(profile)
 
+    def limited(self, time_limit: float) -> dict[str, Any]:
+        """The settings with ``time_limit`` [s] in the solver's own time-limit setting.
+
+        A solver without one (:attr:`SolverFacts.limit_setting` None) keeps
+        its settings: its iteration bound is all there is.
+        """
+        key = self.facts.limit_setting
+        if key is None:
+            return self.settings
+        return {**self.settings, key: time_limit}
+
     def solve(
         self,
         H: NDArray[np.float64],
@@ -83,6 +96,7 @@ class Adapter:
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:  # pragma: no cover - interface
         """Solve ``min 1/2 x^T H x + f^T x`` s.t. ``lo <= C x <= hi``.
 
@@ -93,6 +107,8 @@ class Adapter:
             lo: lower bounds, shape (m,), ``-inf`` allowed.
             hi: upper bounds, shape (m,), ``+inf`` allowed.
             slot: names the problem for adapters that keep state between calls.
+            time_limit: seconds this call may take (> 0), given to the solver's
+                own time limit where it has one.
         """
         raise NotImplementedError
 

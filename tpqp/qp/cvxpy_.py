@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,7 @@ class CvxpyAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         cp = self._cp
         x = cp.Variable(H.shape[0])
@@ -51,7 +53,9 @@ class CvxpyAdapter(Adapter):
         problem = cp.Problem(objective, constraints)
         start = time.perf_counter()
         try:
-            problem.solve(solver=cp.CLARABEL, **self.settings)
+            with warnings.catch_warnings():  # "may be inaccurate": the status says so
+                warnings.simplefilter("ignore")
+                problem.solve(solver=cp.CLARABEL, **self.limited(time_limit))
         except cp.error.SolverError as error:
             return QPResult(
                 None, Status.FAILED, f"solver error: {error}", time.perf_counter() - start

@@ -32,11 +32,12 @@ class DAQPAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         H, f, C = np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(C)
         hi, lo = np.ascontiguousarray(hi), np.ascontiguousarray(lo)
         start = time.perf_counter()
-        x, _, exitflag, _ = self._solve(H, f, C, hi, lo, **self.settings)
+        x, _, exitflag, _ = self._solve(H, f, C, hi, lo, **self.limited(time_limit))
         seconds = time.perf_counter() - start
         if exitflag == 1:
             return QPResult(x, Status.SOLVED, "optimal", seconds)  # a fresh array per call

@@ -43,7 +43,6 @@ class HighsAdapter(Adapter):
         for option, value in self.settings.items():
             self._highs.setOptionValue(option, value)
         self._highs.setOptionValue("log_to_console", False)
-        self.time_limit = float(self.settings["time_limit"])
         self._optimal = highspy.HighsModelStatus.kOptimal
         self._error = highspy.HighsStatus.kError
         self._colwise = highspy.MatrixFormat.kColwise
@@ -58,6 +57,7 @@ class HighsAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G = np.vstack([C[upper], -C[lower]])
@@ -94,7 +94,7 @@ class HighsAdapter(Adapter):
             return QPResult(None, Status.FAILED, f"HiGHS rejected the model ({passed})")
         # HiGHS measures its time limit on the object's clock, which keeps
         # running between calls: the limit is set relative to it each time
-        highs.setOptionValue("time_limit", highs.getRunTime() + self.time_limit)
+        highs.setOptionValue("time_limit", highs.getRunTime() + time_limit)
         highs.run()
         status = highs.getModelStatus()
         seconds = time.perf_counter() - start

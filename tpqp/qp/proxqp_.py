@@ -5,10 +5,13 @@ proxsuite 0.8 has no time-limit setting. Its work is bounded here two ways:
 times 10000 outer iterations is minutes on one level QP) is bounded by
 :data:`MAX_ITER_IN`, and the outer iterations run in chunks of :data:`CHUNK`: after each
 chunk that ends on the iteration limit, the clock is checked against the
-profile's ``time_limit`` and the solve continues, warm-started from where the
-chunk stopped, until ``max_iter`` outer iterations in all. The next chunk is
-shortened to the iterations the time left allows at the pace measured so
-far, so a solve overruns its limit by about one outer iteration.
+call's time limit (the time left of the solve, see
+:meth:`tpqp.qp.QPSolver.solve`) and the solve continues, warm-started from
+where the chunk stopped, until ``max_iter`` outer iterations in all. The
+first chunk is :data:`FIRST` iterations, to measure the pace; each later one
+is shortened to the iterations that fit in :data:`SHARE` of the time left at
+the pace measured so far, so a solve overruns its limit by less than one
+outer iteration.
 """
 
 from __future__ import annotations
@@ -25,12 +28,21 @@ from ..solution import Status
 from .base import BIG, Adapter, QPResult
 from .table import SolverFacts
 
-__all__ = ["ProxQPAdapter", "CHUNK", "MAX_ITER_IN"]
+__all__ = ["ProxQPAdapter", "CHUNK", "FIRST", "SHARE", "MAX_ITER_IN"]
 
 #: outer iterations between two clock checks: each restart from the last
 #: iterate slows proxqp down (every 5 iterations: 17 of 300 cross-validation
 #: stacks failed instead of 4), every 20 costs nothing measurable (5 of 300)
 CHUNK = 20
+
+#: outer iterations of the first chunk, before the pace is known (one outer
+#: iteration of an ill-scaled weighted QP took 0.05 s: a first chunk of 20
+#: was the whole time limit)
+FIRST = 4
+
+#: share of the time left a chunk may plan to use (an outer iteration's cost
+#: varies with its inner iterations)
+SHARE = 0.8
 
 #: inner iterations per outer iteration (proxsuite's default, 1500, made one
 #: outer iteration of an ill-scaled weighted QP take 0.7 s; 100: the same
@@ -49,7 +61,6 @@ class ProxQPAdapter(Adapter):
         self._warm = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._slots: dict[Any, Any] = {}
         self.max_iter = int(self.settings["max_iter"])
-        self.time_limit = float(profile.time_limit)
 
     def _new(self, n: int, m: int) -> Any:
         qp = self._proxqp.dense.QP(n, 0, m)
@@ -77,6 +88,7 @@ class ProxQPAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         n, m = H.shape[0], C.shape[0]
         lo_b, hi_b = np.maximum(lo, -BIG), np.minimum(hi, BIG)
@@ -91,7 +103,7 @@ class ProxQPAdapter(Adapter):
             if slot is not None:
                 self._slots[slot] = qp
         done = 0
-        qp.settings.max_iter = min(CHUNK, self.max_iter)
+        qp.settings.max_iter = min(FIRST, self.max_iter)
         while True:
             qp.solve()
             qp.settings.initial_guess = self._warm
@@ -100,7 +112,7 @@ class ProxQPAdapter(Adapter):
             if status != self._max_iter_reached or done >= self.max_iter:
                 break
             elapsed = time.perf_counter() - start
-            affordable = int((self.time_limit - elapsed) / (elapsed / done))
+            affordable = int(SHARE * (time_limit - elapsed) / (elapsed / done))
             if affordable < 1:
                 break
             qp.settings.max_iter = min(CHUNK, affordable, self.max_iter - done)
@@ -111,7 +123,8 @@ class ProxQPAdapter(Adapter):
             self._slots.pop(slot, None)
         result = self.failure(str(status).rsplit(".", 1)[-1], seconds)
         if status == self._max_iter_reached and done < self.max_iter:
-            result.native = f"time limit ({self.time_limit:g} s) reached after {done} iterations"
+            result.native = f"time limit ({time_limit:.3g} s) reached after {done} iterations"
+            result.status = Status.TIME_LIMIT
         return result
 
 

@@ -53,6 +53,7 @@ class QpsolversAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G: Any = np.vstack([C[upper], -C[lower]])
@@ -65,7 +66,7 @@ class QpsolversAdapter(Adapter):
             warnings.simplefilter("ignore")
             start = time.perf_counter()
             solution = self._qpsolvers.solve_problem(
-                problem, solver=self.facts.name, **self.settings
+                problem, solver=self.facts.name, **self.limited(time_limit)
             )
             seconds = time.perf_counter() - start
         if solution.found:

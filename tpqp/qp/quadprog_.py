@@ -38,6 +38,7 @@ class QuadprogAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         if upper.any() or lower.any():

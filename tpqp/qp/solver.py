@@ -90,6 +90,7 @@ class QPSolver:
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any = None,
+        time_limit: float | None = None,
     ) -> QPResult:
         """Solve the QP.
 
@@ -101,13 +102,20 @@ class QPSolver:
             hi: upper bounds, shape (m,).
             slot: names the problem for solvers that keep state (proxqp's
                 warm-started objects, one per slot).
+            time_limit: seconds this QP may take [s]; None: the profile's
+                ``time_limit``. A caller solving several QPs under one
+                deadline passes the time left; with none left (``<= 0``) the
+                solver is not called and the status is ``TIME_LIMIT``.
 
         Returns:
             The :class:`QPResult`, with ``time`` the seconds inside the
             native call.
         """
+        limit = self.profile.time_limit if time_limit is None else float(time_limit)
+        if not limit > 0.0:
+            return QPResult(None, Status.TIME_LIMIT, "time limit reached before this QP")
         try:
-            result = self._solve(H, f, C, lo, hi, slot)
+            result = self._solve(H, f, C, lo, hi, slot, limit)
         except Exception as error:  # solver errors are failures, never escape
             return QPResult(None, Status.FAILED, f"{type(error).__name__}: {error}")
         if result.status is Status.SOLVED and (

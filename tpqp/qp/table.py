@@ -8,11 +8,14 @@ clarabel 0.11, daqp 0.11, HiGHS 1.16, piqp 0.7, SCS 3.3, quadprog 0.1, cvxpy
 1.7), where its time limit goes, which adapter module solves it, and every
 native status it documents with its meaning as a tpqp :class:`~tpqp.Status`.
 
-Time limits: every solver that has one receives the profile's
-``time_limit``. proxsuite 0.8 and piqp 0.7 have no time-limit setting; their
-``proxqp_`` adapter and qpsolvers path bound the iterations instead (see
-``time_limit`` in their rows). quadprog has neither (a finite active-set
-method: at most a few ``2^m`` steps, in practice ``m``).
+Time limits: the profile's ``time_limit`` bounds one whole solve, not one
+QP; a caller solving several QPs (the HQP cascade) passes each call the time
+left (:meth:`~tpqp.qp.QPSolver.solve`), and every solver that has a time
+limit receives it in the setting ``limit_setting`` names. proxsuite 0.8 and
+piqp 0.7 have no time-limit setting: the ``proxqp_`` adapter checks the clock
+between chunks of iterations, piqp's iterations (500) bound it. quadprog has
+neither (a finite active-set method: at most a few ``2^m`` steps, in
+practice ``m``).
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ class SolverFacts:
             thread only, see :mod:`tpqp.qp.quiet`).
         settings: the profile translated into the solver's own settings.
         time_limit: where the profile's time limit goes, in words.
+        limit_setting: the key of :attr:`settings` that receives the time
+            left for a call [s] (None: the solver has no such setting).
         statuses: native status (code or name) -> (meaning, tpqp status).
         native: the adapter module of tpqp's direct path, or None.
         generic: the adapter module used otherwise (``qpsolvers_`` or
@@ -66,6 +71,7 @@ class SolverFacts:
     generic: str = "qpsolvers_"
     qpsolvers_status: Callable[[Mapping[str, Any]], Any] | None = None
     sparse: bool = False
+    limit_setting: str | None = None
 
     def status(self, code: Any) -> tuple[str, Status]:
         """The meaning and tpqp status of native status ``code``.
@@ -101,7 +107,7 @@ _OSQP = {
     5: ("dual infeasible (unbounded direction: numerical failure)", S.FAILED),
     6: ("dual infeasible inaccurate (numerical failure)", S.FAILED),
     7: ("maximum iterations reached", S.MAX_ITER),
-    8: ("time limit reached", S.MAX_ITER),
+    8: ("time limit reached", S.TIME_LIMIT),
     9: ("problem non convex", S.FAILED),
     10: ("interrupted (SIGINT)", S.FAILED),
     11: ("unsolved", S.FAILED),
@@ -126,7 +132,7 @@ _CLARABEL = {
     "DualInfeasible": ("dual infeasible (numerical failure)", S.FAILED),
     "AlmostDualInfeasible": ("almost dual infeasible (numerical failure)", S.FAILED),
     "MaxIterations": ("maximum iterations reached", S.MAX_ITER),
-    "MaxTime": ("time limit reached", S.MAX_ITER),
+    "MaxTime": ("time limit reached", S.TIME_LIMIT),
     "NumericalError": ("numerical error", S.FAILED),
     "InsufficientProgress": ("insufficient progress", S.FAILED),
     "CallbackTerminated": ("terminated by callback", S.FAILED),
@@ -144,7 +150,7 @@ _DAQP = {
     -4: ("iteration limit", S.MAX_ITER),
     -5: ("nonconvex", S.FAILED),
     -6: ("overdetermined initial active set", S.FAILED),
-    -7: ("time limit", S.MAX_ITER),
+    -7: ("time limit", S.TIME_LIMIT),
     -8: ("unsupported", S.FAILED),
 }
 
@@ -163,7 +169,7 @@ _HIGHS = {
     "kInfeasible": ("infeasible", S.INFEASIBLE),
     "kUnbounded": ("unbounded (numerical failure: H is positive definite)", S.FAILED),
     "kUnboundedOrInfeasible": ("unbounded or infeasible", S.FAILED),
-    "kTimeLimit": ("time limit reached", S.MAX_ITER),
+    "kTimeLimit": ("time limit reached", S.TIME_LIMIT),
     "kIterationLimit": ("iteration limit reached", S.MAX_ITER),
     "kSolutionLimit": ("solution limit reached", S.MAX_ITER),
     "kObjectiveBound": ("objective bound reached", S.FAILED),
@@ -251,6 +257,7 @@ SOLVERS: dict[str, SolverFacts] = {
                 "verbose": False,
             },
             time_limit="time_limit",
+            limit_setting="time_limit",
             statuses=_OSQP,
             qpsolvers_status=lambda e: None if e.get("info") is None else e["info"].status_val,
             sparse=True,
@@ -282,6 +289,7 @@ SOLVERS: dict[str, SolverFacts] = {
             quiet="settings",
             settings=_clarabel_settings,
             time_limit="time_limit",
+            limit_setting="time_limit",
             statuses=_CLARABEL,
             qpsolvers_status=lambda e: _enum_name(e.get("status")),
             sparse=True,
@@ -302,6 +310,7 @@ SOLVERS: dict[str, SolverFacts] = {
                 "time_limit": p.time_limit,
             },
             time_limit="time_limit",
+            limit_setting="time_limit",
             statuses=_DAQP,
             native="daqp_",
         ),
@@ -329,6 +338,7 @@ SOLVERS: dict[str, SolverFacts] = {
                 "output_flag": False,
             },
             time_limit="time_limit",
+            limit_setting="time_limit",
             statuses=_HIGHS,
             native="highs_",
             sparse=True,
@@ -358,6 +368,7 @@ SOLVERS: dict[str, SolverFacts] = {
                 "verbose": False,
             },
             time_limit="time_limit_secs",
+            limit_setting="time_limit_secs",
             statuses=_SCS,
             qpsolvers_status=lambda e: e.get("status_val"),
             sparse=True,
@@ -370,6 +381,7 @@ SOLVERS: dict[str, SolverFacts] = {
             quiet="settings",
             settings=_clarabel_settings,  # cvxpy solves through Clarabel
             time_limit="time_limit (Clarabel's, through cvxpy)",
+            limit_setting="time_limit",
             statuses=_CVXPY,
             generic="cvxpy_",
         ),
