@@ -257,12 +257,14 @@ def one_qp_stack():
 @pytest.mark.skipif("osqp" not in INSTALLED, reason="needs osqp")
 def test_iteration_limit_is_a_failure_with_level_and_solver():
     levels = one_qp_stack()
+    # unpolished: with the polish, OSQP's last iterate is finished exactly
+    # (tests/test_qp_layer.py::test_unconverged_iterate_is_polished_or_refused)
     with pytest.raises(SolverFailed) as info:
-        tpqp.solve(levels, "hqp-osqp", profile=TINY)
+        tpqp.solve(levels, "hqp-osqp", profile=TINY, polish=False)
     error = info.value
     assert error.solver == "osqp" and error.level == 2
     assert "iter" in error.status
-    solution = tpqp.solve(levels, "hqp-osqp", profile=TINY, on_failure="return")
+    solution = tpqp.solve(levels, "hqp-osqp", profile=TINY, polish=False, on_failure="return")
     assert solution.status is Status.MAX_ITER and not solution.ok
     assert solution.partial and solution.failed_level == 2
     # the partial answer holds the levels above the failure: the box and the

@@ -566,3 +566,45 @@ def test_no_path_prints_at_the_file_descriptor_level():
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
     )
     assert done.stdout == ""
+
+
+def test_unconverged_iterate_is_kept_only_when_it_is_an_iterate():
+    """MAX_ITER / INACCURATE keep the solver's finite last point (an answer to check,
+    not a solution); an infeasibility or failure status keeps none."""
+    if "osqp" not in INSTALLED:
+        pytest.skip("osqp not installed")
+    adapter = QPSolver("osqp").adapter
+    point = np.array([1.0, 2.0])
+    assert adapter.failure(7, 0.0, point).status is Status.MAX_ITER
+    np.testing.assert_array_equal(adapter.failure(7, 0.0, point).x, point)
+    assert adapter.failure(2, 0.0, point).x is not None  # solved inaccurate
+    assert adapter.failure(3, 0.0, point).x is None  # primal infeasible
+    assert adapter.failure(5, 0.0, point).x is None  # dual infeasible: numerical failure
+    assert adapter.failure(7, 0.0, np.array([1.0, np.nan])).x is None
+    one_iteration = Profile("one", 1e-12, 1e-9, max_iter=1)
+    rng = np.random.default_rng(2)
+    H, f, C, lo, hi, _ = projection_qp(rng, 5, 3)
+    result = QPSolver("osqp", one_iteration).solve(H, f, C, lo, hi)
+    assert result.status is Status.MAX_ITER and result.x is not None
+    assert np.isfinite(result.x).all() and result.x.shape == (5,)
+
+
+def test_unconverged_iterate_is_polished_or_refused():
+    """OSQP stopped after one iteration: the cascade's exact polish finishes its
+    iterate into the level's KKT point (checked against quadprog's cascade and
+    the certificate), or the level fails; never an uncertified answer solved."""
+    if "osqp" not in INSTALLED:
+        pytest.skip("osqp not installed")
+    one_iteration = Profile("one", 1e-12, 1e-9, max_iter=1)
+    levels = _qp_stack()
+    solution = tpqp.solve(levels, "hqp-osqp", profile=one_iteration, on_failure="return")
+    reference = tpqp.solve(levels, "hqp-quadprog")
+    assert solution.ok, solution.native_status
+    assert "(polished)" in solution.extras["paths"][1]
+    np.testing.assert_allclose(solution.ydot, reference.ydot, atol=1e-9)
+    assert tpqp.certify(levels, solution.ydot, tol=1e-5).ok
+    # without the polish the iterate is not an answer: the level fails
+    unpolished = tpqp.solve(
+        levels, "hqp-osqp", profile=one_iteration, polish=False, on_failure="return"
+    )
+    assert unpolished.status is Status.MAX_ITER and unpolished.failed_level == 1

@@ -706,16 +706,24 @@ class HierarchicalQP(Backend):
 
     def _polish_function(self) -> Any:
         if self._polish_qp is None:
+            ready = time.perf_counter()
             if self.kernel == "numba":
                 from ..kernels.levelqp_numba import polish_qp
             else:
                 from ..kernels.levelqp import polish_qp
+            one, box = np.ones(1), np.ones((1, 1))  # compiled (or loaded) now, on a 1-row QP
+            polish_qp(box, one, box, -one, one, one, one, 1e-9, 8, 20)
             self._polish_qp = polish_qp
+            self._deadline += time.perf_counter() - ready  # set-up, not the solve's time
         return self._polish_qp
 
     def _run(self, state: _Cascade, solver: str, qp: LevelQP, slot: Any) -> QPResult:
         """One QP solver call, timed and counted; unpolished, an answer worse than ``x0``
         is refused."""
+        if solver not in self._qp:  # its first use imports it: set-up, not the solve's time
+            ready = time.perf_counter()
+            self._qp_solver(solver)
+            self._deadline += time.perf_counter() - ready
         start = time.perf_counter()
         left = self._deadline - start  # the time left of this solve
         result = self._qp_solver(solver).solve(

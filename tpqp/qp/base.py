@@ -14,10 +14,13 @@ if TYPE_CHECKING:
     from ..profiles import Profile
     from .table import SolverFacts
 
-__all__ = ["BIG", "Adapter", "QPResult", "classify_native_status"]
+__all__ = ["BIG", "UNCONVERGED", "Adapter", "QPResult", "classify_native_status"]
 
 #: Bound magnitude passed for an infinite bound to solvers that reject inf.
 BIG = 1e20
+
+#: statuses of a solver that stopped before converging: its last iterate is kept
+UNCONVERGED = (Status.MAX_ITER, Status.INACCURATE)
 
 
 @dataclass
@@ -26,6 +29,9 @@ class QPResult:
 
     Attributes:
         x: the solution, shape (n,), or None when the solver returned none.
+            With status ``MAX_ITER`` or ``INACCURATE`` it may hold the
+            solver's last iterate: an answer to check (the HQP cascade's exact
+            polish may finish it), never a solution.
         status: mapped status; only ``SOLVED`` is a solution.
         native: the solver's own status, as text.
         time: wall time spent inside the native solver call [s] (0.0 when
@@ -112,7 +118,17 @@ class Adapter:
         """
         raise NotImplementedError
 
-    def failure(self, code: Any, seconds: float) -> QPResult:
-        """A result without solution for the native status ``code``."""
+    def failure(self, code: Any, seconds: float, iterate: Any = None) -> QPResult:
+        """A result without solution for the native status ``code``.
+
+        ``iterate`` (the solver's last point) is kept only when the status
+        means the solver stopped before converging (``MAX_ITER``,
+        ``INACCURATE``) and the point is finite.
+        """
         text, status = self.facts.status(code)
-        return QPResult(None, status, text, seconds)
+        x = None
+        if iterate is not None and status in UNCONVERGED:
+            candidate = np.array(iterate, dtype=float).ravel()
+            if candidate.size and np.isfinite(candidate).all():
+                x = candidate
+        return QPResult(x, status, text, seconds)

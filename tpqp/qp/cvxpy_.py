@@ -63,7 +63,7 @@ class CvxpyAdapter(Adapter):
         seconds = time.perf_counter() - start
         if problem.status == cp.OPTIMAL and x.value is not None:
             return QPResult(np.array(x.value, dtype=float), Status.SOLVED, "optimal", seconds)
-        return self.failure(str(problem.status), seconds)
+        return self.failure(str(problem.status), seconds, x.value)
 
 
 #: the adapter class of this module (looked up by :class:`~tpqp.qp.QPSolver`)

@@ -121,10 +121,10 @@ class ProxQPAdapter(Adapter):
             return QPResult(np.array(qp.results.x), Status.SOLVED, "solved", seconds)
         if slot is not None:  # do not warm-start the next step from a failure
             self._slots.pop(slot, None)
-        result = self.failure(str(status).rsplit(".", 1)[-1], seconds)
+        result = self.failure(str(status).rsplit(".", 1)[-1], seconds, qp.results.x)
         if status == self._max_iter_reached and done < self.max_iter:
             result.native = f"time limit ({time_limit:.3g} s) reached after {done} iterations"
-            result.status = Status.TIME_LIMIT
+            result.status, result.x = Status.TIME_LIMIT, None
         return result
 
 

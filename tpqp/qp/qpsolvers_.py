@@ -79,7 +79,7 @@ class QpsolversAdapter(Adapter):
                 "(native=True reads it)",
                 seconds,
             )
-        return self.failure(self._read_status(solution.extras or {}), seconds)
+        return self.failure(self._read_status(solution.extras or {}), seconds, solution.x)
 
 
 #: the adapter class of this module (looked up by :class:`~tpqp.qp.QPSolver`)

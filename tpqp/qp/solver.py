@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from ..profiles import Profile, get_profile
 from ..solution import Status
-from .base import Adapter, QPResult
+from .base import UNCONVERGED, Adapter, QPResult
 from .table import SOLVERS, SolverFacts
 
 __all__ = ["QPSolver", "qp_solvers"]
@@ -122,4 +122,7 @@ class QPSolver:
             result.x is None or not np.isfinite(result.x).all()
         ):
             result.status = Status.NON_FINITE
+        elif result.status is not Status.SOLVED and result.x is not None:
+            if result.status not in UNCONVERGED or not np.isfinite(result.x).all():
+                result.x = None  # only an unconverged solver's finite iterate is kept
         return result

@@ -251,6 +251,11 @@ SOLVERS: dict[str, SolverFacts] = {
             settings=lambda p: {
                 "eps_abs": p.tol,
                 "eps_rel": 0.0,
+                # every tpqp QP is strictly convex: a dual infeasibility
+                # certificate is a numerical failure, and OSQP's default
+                # (1e-4) found one on level QPs whose curvature is the 1e-10
+                # regularization alone; this keeps it iterating instead
+                "eps_dual_inf": 1e-14,
                 "max_iter": p.max_iter,
                 "polishing": True,
                 "time_limit": p.time_limit,
