@@ -433,10 +433,22 @@ def summarize(records: dict[str, list[dict[str, Any]]], backends: list[str]) -> 
                 "over_limit": sum(r.get("time", 0.0) > _limit() for r in recs),
                 "median_ms": float(np.median(times) * 1e3) if times.size else float("nan"),
                 "p99_ms": float(np.percentile(times, 99) * 1e3) if times.size else float("nan"),
+                "max_ms": float(times.max() * 1e3) if times.size else float("nan"),
+                "failed_by_status": dict(
+                    Counter(r.get("status", "?") for r in recs if r["class"] == "failed")
+                ),
                 "failures": failures.most_common(3),
             }
         )
     return rows
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.2f}"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {v}" for k, v in sorted(value.items())) or "-"
+    return str(value)
 
 
 def table(rows: list[dict], done: int, elapsed: float, args: argparse.Namespace) -> str:
@@ -459,6 +471,8 @@ def table(rows: list[dict], done: int, elapsed: float, args: argparse.Namespace)
         "below optimum",
         "median ms",
         "p99 ms",
+        "max ms",
+        "failed by status",
     ]
     keys = [
         "backend",
@@ -468,6 +482,8 @@ def table(rows: list[dict], done: int, elapsed: float, args: argparse.Namespace)
         "below",
         "median_ms",
         "p99_ms",
+        "max_ms",
+        "failed_by_status",
     ]
     lines = [
         f"Soak: {done} stacks (seed {args.seed}, n in 1..{args.n_max}, watchdog "
@@ -477,7 +493,7 @@ def table(rows: list[dict], done: int, elapsed: float, args: argparse.Namespace)
         "|" + "---|" * len(head),
     ]
     for row in rows:
-        cells = [f"{row[k]:.2f}" if isinstance(row[k], float) else str(row[k]) for k in keys]
+        cells = [_cell(row[k]) for k in keys]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Commonest failures (status: native status):", ""]
     for row in rows:
