@@ -597,3 +597,84 @@ def test_round_off_slack_is_relative_to_the_row():
     cert = certify(levels, np.zeros(2), 1e-6)
     assert cert.ok, cert.summary()
     np.testing.assert_allclose(cert.references, [0.0, 1.0, 0.0], rtol=0, atol=CLOSED_FORM)
+
+
+def _row_violation(J, lower, upper, y):
+    a = J @ y
+    return np.maximum(a - upper, 0.0) + np.maximum(lower - a, 0.0)
+
+
+def test_a_row_nearly_parallel_to_the_optimal_set_cannot_buy_a_lower_level():
+    """fuzz_case("conflicting", 32, 629894073): every strict solver agreed, the
+    certificate called them 7.3e-6 / 3.4e-5 worse than optimal at levels 2 and 3.
+
+    Decided independently on the level-0 line: level 0 is 31 independent
+    equality rows in 32 variables (exactly met on ``y_p + t v``); along it two
+    rows of level 1 are constant (``|J v|`` at round-off), the others confine
+    ``t`` to an interval, the level's optimal set; level 2 is then a scalar
+    convex problem on that interval (scipy's bounded minimization), whose
+    minimizer is the interval's end, where all the solvers are. The old
+    certificate's reference had moved ``t`` 3.7e-4 past that end, spending
+    the 1e-9 relative widening of a level-1 row (4.9e-7 of violation there,
+    2.6e-13 of level-1 norm) to gain 7.3e-6 at level 2.
+    """
+    from problems import fuzz_case, level_scaled
+    from scipy.optimize import minimize_scalar
+
+    case = fuzz_case("conflicting", 32, 629894073)
+    levels = level_scaled(case.levels)
+    y = tpqp.solve(case.levels, "hqp-quadprog").ydot
+
+    J0, b0 = levels[0].J, levels[0].lower
+    assert levels[0].m == 31 and (levels[0].lower == levels[0].upper).all()
+    _, s, Vt = np.linalg.svd(J0)
+    assert s.min() > 1e-2  # full row rank: the optimal set of level 0 is a line
+    v = Vt[-1]
+    y_p = np.linalg.lstsq(J0, b0, rcond=None)[0]
+    assert np.abs(J0 @ y_p - b0).max() <= 1e-12
+
+    def point(t):
+        return y_p + t * v
+
+    L1 = levels[1]
+    slope, offset = L1.J @ v, L1.J @ y_p
+    constant = np.abs(slope) <= 1e-12
+    assert constant.sum() == 2
+    # the moving rows: each finite bound is a half-line of t
+    lo_t, hi_t = -np.inf, np.inf
+    for i in np.flatnonzero(~constant):
+        for bound, upper in ((L1.lower[i], False), (L1.upper[i], True)):
+            if np.isfinite(bound):
+                t = (bound - offset[i]) / slope[i]
+                if (slope[i] > 0) != upper:
+                    lo_t = max(lo_t, t)
+                else:
+                    hi_t = min(hi_t, t)
+    assert lo_t < hi_t
+    level1 = np.linalg.norm(
+        _row_violation(L1.J[constant], L1.lower[constant], L1.upper[constant], y_p)
+    )
+
+    def f2(t):
+        return np.linalg.norm(
+            _row_violation(levels[2].J, levels[2].lower, levels[2].upper, point(t))
+        )
+
+    best = minimize_scalar(f2, bounds=(lo_t, hi_t), method="bounded", options={"xatol": 1e-12})
+    t_opt = min([best.x, lo_t, hi_t], key=f2)
+    assert abs(t_opt - lo_t) <= 1e-6  # level 2 pushes against level 1's end
+    t_answer = float(v @ (y - y_p))
+    assert np.abs(y - point(t_answer)).max() <= 1e-9
+    assert abs(t_answer - lo_t) <= 1e-6
+    vio = tpqp.violations(levels, y)
+    assert abs(vio[1] - level1) <= 1e-9
+    # the cascade holds rows within a 1e-10 margin: t_answer is past the end by
+    # 1e-10 / |J v| = 7.5e-8, worth 1.5e-9 at level 2 (gradient 0.02)
+    assert abs(vio[2] - f2(t_opt)) <= 1e-8
+
+    certificate = certify(levels, y, tol=1e-5)
+    assert certificate.ok, certificate.summary()
+    assert np.abs(certificate.gaps).max() <= EXACT_GAP
+    # the references stay in level 1's optimal set: no level-1 row spent
+    reference = certificate.reference_points[2]
+    assert _row_violation(L1.J, L1.lower, L1.upper, reference)[~constant].max() <= 1e-9

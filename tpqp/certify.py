@@ -79,8 +79,10 @@ level ``i`` enters the problems of the lower levels in one of two forms:
   equalities :math:`J y = J y_i` (eliminated: ``y = y_p + Z z``, ``Z`` an
   orthonormal null-space basis by SVD, so the solver never sees dependent
   equalities), and the other rows keep their bounds, widened by
-  :data:`BUDGET_SLACK` ``* (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` (relative to
-  the row, as its round-off). When :math:`g_i = 0` this is the definition;
+  :data:`FREEZE_SLACK` ``* (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` (relative to
+  the row, as its round-off; the lower levels' references spend all of it,
+  so it is kept at about 100 times the round-off). When :math:`g_i = 0`
+  this is the definition;
   when :math:`0 < g_i \\le` ``tol`` the lower levels are compared with the
   lexicographic optimum rather than with a budget loosened by
   ``ydot``'s own slack (a ``ydot`` that spends that slack on a lower level
@@ -134,6 +136,7 @@ from .solution import stable_norm
 __all__ = [
     "BUDGET_SLACK",
     "CLARABEL_RETRY",
+    "FREEZE_SLACK",
     "CLARABEL_SETTINGS",
     "Certificate",
     "RANK_RTOL",
@@ -143,9 +146,16 @@ __all__ = [
 ]
 
 #: relaxation against round-off: norm budgets ``b = B + BUDGET_SLACK * (1 + B)``;
-#: the free rows of a passed level widened by
-#: ``BUDGET_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)``
+#: a row of a passed level violated at its reference point by more than
+#: ``10 BUDGET_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` is fixed there
 BUDGET_SLACK = 1e-9
+#: the free rows of a passed level are widened by
+#: ``FREEZE_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)``: about 100 times the
+#: round-off of ``J_row y``, no more, as the lower levels' references spend all of
+#: it (1e-9 there, 1000 times the round-off, moved a reference 3.7e-4 along a row
+#: nearly parallel to the optimal set and reported a gap of 7.3e-6 for the exact
+#: answer of ``tests/problems.py`` ``fuzz_case("conflicting", 32, 629894073)``)
+FREEZE_SLACK = 1e-12
 #: a reference point must meet each admissible row within
 #: ``RECHECK_TOL * (1 + |bound|)`` and each budget within ``RECHECK_TOL * (1 + B)``
 RECHECK_TOL = 1e-7
@@ -429,12 +439,15 @@ class _Admissible:
         keep their bounds, widened by the slack.
 
         The slack of row ``i`` is relative to the row, as its round-off is:
-        ``BUDGET_SLACK * (||J_i|| (1 + ||y_ref||) + |J_i y_ref|)``. An absolute
-        slack would let a row of norm 1e-12 move ``y`` by 1e3 along it.
+        ``FREEZE_SLACK * (||J_i|| (1 + ||y_ref||) + |J_i y_ref|)``. An absolute
+        slack would let a row of norm 1e-12 move ``y`` by 1e3 along it. A row
+        counts as violated above ``10 BUDGET_SLACK`` times the same size: the
+        reference point's own accuracy, not the slack's.
         """
         Jy = rows.J @ y_ref
-        slack = BUDGET_SLACK * (rows.norms * (1.0 + stable_norm(y_ref)) + np.abs(Jy))
-        violated = rows.row_violation(y_ref) > 10.0 * slack
+        size = rows.norms * (1.0 + stable_norm(y_ref)) + np.abs(Jy)
+        slack = FREEZE_SLACK * size
+        violated = rows.row_violation(y_ref) > 10.0 * BUDGET_SLACK * size
         fixed = rows.equality | violated
         value = np.where(violated, Jy, np.clip(Jy, rows.lower, rows.upper))
         up, lo = ~fixed & rows.has_upper, ~fixed & rows.has_lower
