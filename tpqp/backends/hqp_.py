@@ -61,7 +61,7 @@ import numpy as np
 from ..exceptions import BackendNotFound, ProblemError
 from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP
 from ..level import Level
-from ..qp import EXACT_SOLVERS, SOLVER_MODULES, QPResult, QPSolver
+from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, _module_available, register_backend
 
@@ -599,6 +599,12 @@ class HierarchicalQP(Backend):
         slot: Any = "minimum norm" if k is None else k
         result = self._run(state, solver, qp, slot)
         path = f"qp:{solver}"
+        if self.polish and result.x is not None and result.status in UNCONVERGED:
+            # an unconverged iterate: the exact polish may finish it, before any retry
+            finished, _ = self._polished(state, k, qp, result.x, solver)
+            if finished is not None:
+                result = QPResult(finished, Status.SOLVED, f"{result.native}, polished")
+                path += " (polished)"
         if result.status is not Status.SOLVED and result.status is not Status.TIME_LIMIT:
             # x0 is feasible by construction, so a failure here is the solver's,
             # not the problem's: retry with proximal iterations from that point

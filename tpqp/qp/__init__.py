@@ -30,7 +30,7 @@ Importing this package imports no solver: adapters import theirs when a
 
 from __future__ import annotations
 
-from .base import BIG, QPResult, classify_native_status
+from .base import BIG, UNCONVERGED, QPResult, classify_native_status
 from .solver import QPSolver, qp_solvers
 from .table import EXACT_SOLVERS, SOLVER_MODULES, SOLVERS, SolverFacts, solver_settings
 
@@ -42,6 +42,7 @@ __all__ = [
     "SOLVERS",
     "SOLVER_MODULES",
     "SolverFacts",
+    "UNCONVERGED",
     "classify_native_status",
     "qp_solvers",
     "solver_settings",

@@ -82,17 +82,32 @@ class Adapter:
         self.facts = facts
         self.profile = profile
         self.settings: dict[str, Any] = facts.settings(profile)
+        #: seconds the last call spent outside the solver's own time limit
+        #: (building and converting the problem): the estimate for the next call
+        self.overhead = 0.0
 
     def limited(self, time_limit: float) -> dict[str, Any]:
-        """The settings with ``time_limit`` [s] in the solver's own time-limit setting.
+        """The settings with the solver's own time limit set for a call of ``time_limit`` [s].
 
-        A solver without one (:attr:`SolverFacts.limit_setting` None) keeps
-        its settings: its iteration bound is all there is.
+        The solver gets ``time_limit`` minus :attr:`overhead`, the time the
+        last call spent outside it. A solver without a time-limit setting
+        (:attr:`SolverFacts.limit_setting` None) keeps its settings: its
+        iteration bound is all there is.
         """
         key = self.facts.limit_setting
         if key is None:
             return self.settings
-        return {**self.settings, key: time_limit}
+        return {**self.settings, key: max(time_limit - self.overhead, 1e-6)}
+
+    def out_of_time(self, time_limit: float) -> QPResult | None:
+        """A ``TIME_LIMIT`` result if ``time_limit`` [s] is below :attr:`overhead`, else None.
+
+        A call that cannot even build its problem in the time left is not started.
+        """
+        if time_limit > self.overhead:
+            return None
+        text = f"time left ({time_limit:.3g} s) below the set-up time ({self.overhead:.3g} s)"
+        return QPResult(None, Status.TIME_LIMIT, text)
 
     def solve(
         self,

@@ -23,6 +23,13 @@ class CvxpyAdapter(Adapter):
 
     ``time`` is the whole ``Problem.solve`` call: cvxpy's canonicalization is
     part of this path's cost, and cvxpy does not separate it reliably.
+
+    Clarabel's time limit does not cover cvxpy's modelling (building the
+    problem and canonicalizing it), which took 0.2 s per level QP on a loaded
+    machine and made cascades overrun the solve's time limit. The modelling
+    time of the last call is the estimate for the next (:attr:`overhead`):
+    Clarabel gets the time left minus that estimate, and a call with less
+    time left than the estimate is not started (``TIME_LIMIT``).
     """
 
     path = "cvxpy"
@@ -42,6 +49,10 @@ class CvxpyAdapter(Adapter):
         time_limit: float,
     ) -> QPResult:
         cp = self._cp
+        begin = time.perf_counter()
+        late = self.out_of_time(time_limit)
+        if late is not None:
+            return late
         x = cp.Variable(H.shape[0])
         constraints = []
         upper, lower = np.isfinite(hi), np.isfinite(lo)
@@ -61,6 +72,8 @@ class CvxpyAdapter(Adapter):
                 None, Status.FAILED, f"solver error: {error}", time.perf_counter() - start
             )
         seconds = time.perf_counter() - start
+        inside = getattr(problem.solver_stats, "solve_time", None) or 0.0
+        self.overhead = max(time.perf_counter() - begin - float(inside), 0.0)
         if problem.status == cp.OPTIMAL and x.value is not None:
             return QPResult(np.array(x.value, dtype=float), Status.SOLVED, "optimal", seconds)
         return self.failure(str(problem.status), seconds, x.value)

@@ -41,8 +41,9 @@ CHUNK = 20
 FIRST = 4
 
 #: share of the time left a chunk may plan to use (an outer iteration's cost
-#: varies with its inner iterations)
-SHARE = 0.8
+#: varies with its inner iterations and the machine's load: 0.8 overran a 1 s
+#: limit by up to 16 % on a loaded machine)
+SHARE = 0.5
 
 #: inner iterations per outer iteration (proxsuite's default, 1500, made one
 #: outer iteration of an ill-scaled weighted QP take 0.7 s; 100: the same

@@ -55,6 +55,10 @@ class QpsolversAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        late = self.out_of_time(time_limit)
+        if late is not None:
+            return late
+        begin = time.perf_counter()
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G: Any = np.vstack([C[upper], -C[lower]])
         h = np.concatenate([hi[upper], -lo[lower]])
@@ -69,6 +73,8 @@ class QpsolversAdapter(Adapter):
                 problem, solver=self.facts.name, **self.limited(time_limit)
             )
             seconds = time.perf_counter() - start
+        inside = getattr(solution, "solve_time", None) or seconds  # qpsolvers >= 4.4 times it
+        self.overhead = max(time.perf_counter() - begin - float(inside), 0.0)
         if solution.found:
             return QPResult(np.asarray(solution.x, dtype=float), Status.SOLVED, "solved", seconds)
         if self._read_status is None:
