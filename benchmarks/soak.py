@@ -28,7 +28,11 @@ process; a solve that takes longer than ``--timeout`` seconds is killed
   tolerance on the failing level, and no worse than the answer on the hard
   and higher soft levels (up to round-off, :data:`ROUND_OFF`), or worse
   there by ``d <= SPENT`` only while its gain exceeds ``TRADE * sqrt(d)``
-  (what spending ``d`` higher can buy lower is about ``sqrt(d)``);
+  (what spending ``d`` higher can buy lower is about ``sqrt(d)``); and,
+  unless it is better in norm at a higher level first, moving no row of a
+  higher level further out than round-off (:data:`ROW_ROUND_OFF`; a norm
+  that is not zero is flat to second order, so "no worse in norm" alone let
+  a point that spent 4.9e-7 on one row confirm);
 - ``disputed``: strict, SOLVED, the certificate fails but its better point
   does not confirm it, or the reference solve failed;
 - ``hard-violated``: SOLVED with a hard level violated beyond the tolerance;
@@ -90,6 +94,10 @@ ROUND_OFF = 1e-9
 #: ... or worse by at most SPENT there, when its gain is above TRADE * sqrt(SPENT used)
 SPENT = 1e-7
 TRADE = 100.0
+#: ... and, unless it is better in norm at a higher level first, it moves no row of
+#: a higher level further out than this, relative to ``1 + ||J_i|| ||y||``
+#: (round-off of ``J_i y`` is about 1e-15 of that)
+ROW_ROUND_OFF = 1e-11
 
 #: the classes of an answer, in the order of the table
 CLASSES = (
@@ -259,9 +267,9 @@ class Certifier:
             if self.references is None:
                 self.references = np.array(cert.references)
             return {"ok": True, "gap": cert.worst_gap, "below": _below(gaps, self)}
-        return {"ok": False, "gap": cert.worst_gap, **self._confirm(cert, vio)}
+        return {"ok": False, "gap": cert.worst_gap, **self._confirm(cert, vio, ydot)}
 
-    def _confirm(self, cert: Any, vio: np.ndarray) -> dict[str, Any]:
+    def _confirm(self, cert: Any, vio: np.ndarray, ydot: np.ndarray) -> dict[str, Any]:
         import tpqp
 
         soft_bad = [
@@ -276,7 +284,16 @@ class Certifier:
             return {"confirmed": False, "level": k, "why": f"reference failed: {cert.statuses[k]}"}
         better = np.asarray(cert.reference_points[k])
         vr = tpqp.violations(self.levels, better)
-        confirmed = _lexicographically_better(vr, vio, self.hard, k, self.tol)
+        # the rows above the first level where the better point is better in norm
+        # (level k if none) and the hard rows must not have moved out
+        ahead = [
+            i for i in range(k) if not self.hard[i] and vr[i] < vio[i] - ROUND_OFF * (1.0 + vio[i])
+        ]
+        stop = ahead[0] if ahead else k
+        kept = [lv for i, lv in enumerate(self.levels) if self.hard[i] or i < stop]
+        confirmed = _lexicographically_better(vr, vio, self.hard, k, self.tol) and (
+            _row_spent(kept, better, ydot) <= ROW_ROUND_OFF
+        )
         return {
             "confirmed": confirmed,
             "level": k,
@@ -312,6 +329,31 @@ def _lexicographically_better(
     if spent <= ROUND_OFF:
         return True
     return spent <= SPENT and gain > TRADE * np.sqrt(spent)
+
+
+def _row_spent(levels: list[Any], better: np.ndarray, ydot: np.ndarray) -> float:
+    """The largest increase of one row's violation from ``ydot`` to ``better`` over
+    ``levels``, relative to the row's round-off scale ``1 + ||J_i|| max(||y||)``.
+
+    A level's violation is a norm, flat to second order where it is not zero:
+    a point that is no worse there in norm (within :data:`ROUND_OFF`) may still
+    have moved a row by ``sqrt(2 v ROUND_OFF)`` and bought a lower level with it.
+    The optimal violation of each row is unique, so a truly better point
+    leaves every row of the higher levels where it was.
+    """
+    size = max(float(np.linalg.norm(better)), float(np.linalg.norm(ydot)))
+    worst = 0.0
+    for level in levels:
+        rows = level.activation > 0
+        if not rows.any():
+            continue
+        J, lo, hi = level.J[rows], level.lower[rows], level.upper[rows]
+        a, b = J @ better, J @ ydot
+        moved = np.maximum(a - hi, 0.0) + np.maximum(lo - a, 0.0)
+        moved -= np.maximum(b - hi, 0.0) + np.maximum(lo - b, 0.0)
+        increase = moved / (1.0 + np.linalg.norm(J, axis=1) * size)
+        worst = max(worst, float(increase.max()))
+    return worst
 
 
 def _below(gaps: np.ndarray, certifier: Certifier) -> bool:
