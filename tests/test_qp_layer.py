@@ -608,3 +608,22 @@ def test_unconverged_iterate_is_polished_or_refused():
         levels, "hqp-osqp", profile=one_iteration, polish=False, on_failure="return"
     )
     assert unpolished.status is Status.MAX_ITER and unpolished.failed_level == 1
+
+
+@pytest.mark.parametrize(
+    "solver", [s for s in ("osqp", "scs", "clarabel", "cvxpy") if s in INSTALLED]
+)
+def test_set_up_time_is_taken_off_the_solvers_limit(solver):
+    """The time a path spends outside the solver's own limit (cvxpy's modelling,
+    qpsolvers' conversions) is measured, and taken off the next call's limit."""
+    qp = QPSolver(solver)
+    H, f, C, lo, hi, expected = projection_qp(np.random.default_rng(4), 6, 4)
+    result = qp.solve(H, f, C, lo, hi, time_limit=5.0)
+    assert result.status is Status.SOLVED, result.native
+    assert 0.0 <= qp.adapter.overhead < 5.0
+    key = SOLVERS[solver].limit_setting
+    qp.adapter.overhead = 0.25
+    assert qp.adapter.limited(1.0)[key] == pytest.approx(0.75)
+    late = qp.solve(H, f, C, lo, hi, time_limit=0.2)  # less than the set-up takes
+    assert late.status is Status.TIME_LIMIT and late.x is None
+    assert "set-up" in late.native
