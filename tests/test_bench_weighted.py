@@ -62,7 +62,7 @@ def test_a_wrong_answer_reported_solved_is_caught(monkeypatch):
     """A solver answer 1e14 away (quadprog once returned such a point as solved)."""
     from tpqp.qp import QPResult, QPSolver
 
-    def wrong(self, H, f, C, lo, hi, slot=None):
+    def wrong(self, H, f, C, lo, hi, slot=None, time_limit=None):
         return QPResult(np.full(H.shape[0], 1e14), tpqp.Status.SOLVED, "solved")
 
     monkeypatch.setattr(QPSolver, "solve", wrong)
@@ -101,7 +101,7 @@ def test_a_hard_row_of_small_norm_is_checked_in_ydot_units(monkeypatch):
 
     answer = np.array([0.0, 1.28])
 
-    def solver(self, H, f, C, lo, hi, slot=None):
+    def solver(self, H, f, C, lo, hi, slot=None, time_limit=None):
         x = np.zeros(H.shape[0])
         x[:2] = answer
         return QPResult(x, tpqp.Status.SOLVED, "solved")

@@ -246,8 +246,8 @@ class _Noisy:
     def __init__(self, qp, noise: float, rng: np.random.Generator) -> None:
         self.qp, self.noise, self.rng = qp, noise, rng
 
-    def solve(self, H, f, C, lo, hi, slot=None):
-        result = self.qp.solve(H, f, C, lo, hi, slot=slot)
+    def solve(self, H, f, C, lo, hi, slot=None, time_limit=None):
+        result = self.qp.solve(H, f, C, lo, hi, slot=slot, time_limit=time_limit)
         if result.x is None:
             return result
         x = result.x + self.noise * self.rng.standard_normal(result.x.shape)

@@ -397,6 +397,8 @@ class _Admissible:
         self.Z = np.eye(n)
         self.E, self.e = np.zeros((0, n)), np.zeros(0)
         self.F, self.f = np.zeros((0, n)), np.zeros(0)
+        #: per row of ``F``, the further widening of the retry (see :meth:`bounds`)
+        self.wide = np.zeros(0)
         self.budgets: list[_Budget] = []
         for rows in hard_rows:
             eq = rows.equality
@@ -408,9 +410,22 @@ class _Admissible:
             self._add_equalities(rows.J[eq], rows.lower[eq], "hard")
         self.n_hard = self.F.shape[0]
 
-    def _add_inequalities(self, G: NDArray[np.float64], g: NDArray[np.float64]) -> None:
+    def _add_inequalities(
+        self, G: NDArray[np.float64], g: NDArray[np.float64], wide: Any = None
+    ) -> None:
         self.F = np.vstack([self.F, G])
         self.f = np.concatenate([self.f, g])
+        self.wide = np.concatenate([self.wide, np.zeros(g.shape) if wide is None else wide])
+
+    def bounds(self, widened: bool) -> NDArray[np.float64]:
+        """``f``, or with the frozen rows widened to :data:`BUDGET_SLACK` (the retry).
+
+        The references spend all of a row's widening, so it is round-off size
+        (:data:`FREEZE_SLACK`); when clarabel cannot solve a level on a set
+        that thin (no interior: "insufficient progress"), the level is solved
+        again with the rows widened to :data:`BUDGET_SLACK`.
+        """
+        return self.f + self.wide if widened else self.f
 
     def _add_equalities(self, R: NDArray[np.float64], c: NDArray[np.float64], what: str) -> None:
         if R.shape[0] == 0:
@@ -451,6 +466,7 @@ class _Admissible:
         fixed = rows.equality | violated
         value = np.where(violated, Jy, np.clip(Jy, rows.lower, rows.upper))
         up, lo = ~fixed & rows.has_upper, ~fixed & rows.has_lower
+        extra = (BUDGET_SLACK - FREEZE_SLACK) * size
         self._add_inequalities(
             np.vstack([rows.J[up], -rows.J[lo]]),
             np.concatenate(
@@ -459,6 +475,7 @@ class _Admissible:
                     -(np.minimum(rows.lower[lo], Jy[lo]) - slack[lo]),
                 ]
             ),
+            np.concatenate([extra[up], extra[lo]]),
         )
         self._add_equalities(rows.J[fixed], value[fixed], "frozen")
 
@@ -587,6 +604,12 @@ def certify(
             statuses[k], y_ref = "zero violation", y  # admissible, attains the minimum 0
         else:
             statuses[k], y_ref = _solve_level(clarabel, settings, admissible, level_rows)
+            if y_ref is None and admissible.wide.any():  # the frozen rows widened
+                first = statuses[k]
+                statuses[k], y_ref = _solve_level(
+                    clarabel, settings, admissible, level_rows, widened=True
+                )
+                statuses[k] = f"{first}; widened rows: {statuses[k]}"
         if admissible is None or y_ref is None:
             failed.append(k)
             references[k] = np.nan
@@ -644,7 +667,7 @@ def certify(
 
 
 def _solve_level(
-    clarabel: Any, settings: list[Any], admissible: _Admissible, rows: _Rows
+    clarabel: Any, settings: list[Any], admissible: _Admissible, rows: _Rows, widened: bool = False
 ) -> tuple[str, NDArray[np.float64] | None]:
     """The reference SOCP of one level: (status text, reference point or None).
 
@@ -664,11 +687,12 @@ def _solve_level(
         return "unique point", y_p
 
     # inequalities on y alone, in z; rows that z cannot move are checked, then dropped
+    f = admissible.bounds(widened)
     G = admissible.F @ Z
-    g = admissible.f - admissible.F @ y_p
+    g = f - admissible.F @ y_p
     scale = 1.0 + np.abs(admissible.F).max(axis=1, initial=0.0)
     moving = np.abs(G).max(axis=1, initial=0.0) > RANK_RTOL * scale
-    if (g[~moving] < -RECHECK_TOL * (1.0 + np.abs(admissible.f[~moving]))).any():
+    if (g[~moving] < -RECHECK_TOL * (1.0 + np.abs(f[~moving]))).any():
         return "the admissible equalities violate an inequality row", None
     G, g = G[moving], g[moving]
 
