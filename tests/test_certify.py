@@ -678,3 +678,18 @@ def test_a_row_nearly_parallel_to_the_optimal_set_cannot_buy_a_lower_level():
     # the references stay in level 1's optimal set: no level-1 row spent
     reference = certificate.reference_points[2]
     assert _row_violation(L1.J, L1.lower, L1.upper, reference)[~constant].max() <= 1e-9
+
+
+def test_a_level_without_interior_is_solved_again_on_widened_rows():
+    """The 30-variable stack of tasks (a box of 30 narrow intervals, then 3+3+6+6
+    equality rows): its last level's admissible set, with the frozen rows widened
+    by round-off only, had no interior for clarabel ("insufficient progress"); the
+    certificate solves it again with the rows widened to 1e-9 instead of failing
+    the level. The answer is the exact cascade's (quadprog)."""
+    from test_levelqp import stack_of_tasks
+
+    levels = stack_of_tasks()
+    ydot = tpqp.solve(levels, "hqp-quadprog").ydot
+    certificate = certify(levels, ydot, tol=1e-6)
+    assert certificate.ok, certificate.summary()
+    assert not certificate.failed_levels
