@@ -720,7 +720,8 @@ class HierarchicalQP(Backend):
             one, box = np.ones(1), np.ones((1, 1))  # compiled (or loaded) now, on a 1-row QP
             polish_qp(box, one, box, -one, one, one, one, 1e-9, 8, 20)
             self._polish_qp = polish_qp
-            self._deadline += time.perf_counter() - ready  # set-up, not the solve's time
+            # set-up, not the solve's time (outside a solve there is no deadline yet)
+            self._deadline = getattr(self, "_deadline", 0.0) + time.perf_counter() - ready
         return self._polish_qp
 
     def _run(self, state: _Cascade, solver: str, qp: LevelQP, slot: Any) -> QPResult:
