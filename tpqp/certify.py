@@ -79,8 +79,10 @@ level ``i`` enters the problems of the lower levels in one of two forms:
   equalities :math:`J y = J y_i` (eliminated: ``y = y_p + Z z``, ``Z`` an
   orthonormal null-space basis by SVD, so the solver never sees dependent
   equalities), and the other rows keep their bounds, widened by
-  :data:`BUDGET_SLACK` ``* (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` (relative to
-  the row, as its round-off). When :math:`g_i = 0` this is the definition;
+  :data:`FREEZE_SLACK` ``* (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` (relative to
+  the row, as its round-off; the lower levels' references spend all of it,
+  so it is kept at about 100 times the round-off). When :math:`g_i = 0`
+  this is the definition;
   when :math:`0 < g_i \\le` ``tol`` the lower levels are compared with the
   lexicographic optimum rather than with a budget loosened by
   ``ydot``'s own slack (a ``ydot`` that spends that slack on a lower level
@@ -134,6 +136,7 @@ from .solution import stable_norm
 __all__ = [
     "BUDGET_SLACK",
     "CLARABEL_RETRY",
+    "FREEZE_SLACK",
     "CLARABEL_SETTINGS",
     "Certificate",
     "RANK_RTOL",
@@ -143,9 +146,16 @@ __all__ = [
 ]
 
 #: relaxation against round-off: norm budgets ``b = B + BUDGET_SLACK * (1 + B)``;
-#: the free rows of a passed level widened by
-#: ``BUDGET_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)``
+#: a row of a passed level violated at its reference point by more than
+#: ``10 BUDGET_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)`` is fixed there
 BUDGET_SLACK = 1e-9
+#: the free rows of a passed level are widened by
+#: ``FREEZE_SLACK * (||J_row|| (1 + ||y_i||) + |J_row y_i|)``: about 100 times the
+#: round-off of ``J_row y``, no more, as the lower levels' references spend all of
+#: it (1e-9 there, 1000 times the round-off, moved a reference 3.7e-4 along a row
+#: nearly parallel to the optimal set and reported a gap of 7.3e-6 for the exact
+#: answer of ``tests/problems.py`` ``fuzz_case("conflicting", 32, 629894073)``)
+FREEZE_SLACK = 1e-12
 #: a reference point must meet each admissible row within
 #: ``RECHECK_TOL * (1 + |bound|)`` and each budget within ``RECHECK_TOL * (1 + B)``
 RECHECK_TOL = 1e-7
@@ -387,6 +397,8 @@ class _Admissible:
         self.Z = np.eye(n)
         self.E, self.e = np.zeros((0, n)), np.zeros(0)
         self.F, self.f = np.zeros((0, n)), np.zeros(0)
+        #: per row of ``F``, the further widening of the retry (see :meth:`bounds`)
+        self.wide = np.zeros(0)
         self.budgets: list[_Budget] = []
         for rows in hard_rows:
             eq = rows.equality
@@ -398,9 +410,22 @@ class _Admissible:
             self._add_equalities(rows.J[eq], rows.lower[eq], "hard")
         self.n_hard = self.F.shape[0]
 
-    def _add_inequalities(self, G: NDArray[np.float64], g: NDArray[np.float64]) -> None:
+    def _add_inequalities(
+        self, G: NDArray[np.float64], g: NDArray[np.float64], wide: Any = None
+    ) -> None:
         self.F = np.vstack([self.F, G])
         self.f = np.concatenate([self.f, g])
+        self.wide = np.concatenate([self.wide, np.zeros(g.shape) if wide is None else wide])
+
+    def bounds(self, widened: bool) -> NDArray[np.float64]:
+        """``f``, or with the frozen rows widened to :data:`BUDGET_SLACK` (the retry).
+
+        The references spend all of a row's widening, so it is round-off size
+        (:data:`FREEZE_SLACK`); when clarabel cannot solve a level on a set
+        that thin (no interior: "insufficient progress"), the level is solved
+        again with the rows widened to :data:`BUDGET_SLACK`.
+        """
+        return self.f + self.wide if widened else self.f
 
     def _add_equalities(self, R: NDArray[np.float64], c: NDArray[np.float64], what: str) -> None:
         if R.shape[0] == 0:
@@ -429,15 +454,19 @@ class _Admissible:
         keep their bounds, widened by the slack.
 
         The slack of row ``i`` is relative to the row, as its round-off is:
-        ``BUDGET_SLACK * (||J_i|| (1 + ||y_ref||) + |J_i y_ref|)``. An absolute
-        slack would let a row of norm 1e-12 move ``y`` by 1e3 along it.
+        ``FREEZE_SLACK * (||J_i|| (1 + ||y_ref||) + |J_i y_ref|)``. An absolute
+        slack would let a row of norm 1e-12 move ``y`` by 1e3 along it. A row
+        counts as violated above ``10 BUDGET_SLACK`` times the same size: the
+        reference point's own accuracy, not the slack's.
         """
         Jy = rows.J @ y_ref
-        slack = BUDGET_SLACK * (rows.norms * (1.0 + stable_norm(y_ref)) + np.abs(Jy))
-        violated = rows.row_violation(y_ref) > 10.0 * slack
+        size = rows.norms * (1.0 + stable_norm(y_ref)) + np.abs(Jy)
+        slack = FREEZE_SLACK * size
+        violated = rows.row_violation(y_ref) > 10.0 * BUDGET_SLACK * size
         fixed = rows.equality | violated
         value = np.where(violated, Jy, np.clip(Jy, rows.lower, rows.upper))
         up, lo = ~fixed & rows.has_upper, ~fixed & rows.has_lower
+        extra = (BUDGET_SLACK - FREEZE_SLACK) * size
         self._add_inequalities(
             np.vstack([rows.J[up], -rows.J[lo]]),
             np.concatenate(
@@ -446,6 +475,7 @@ class _Admissible:
                     -(np.minimum(rows.lower[lo], Jy[lo]) - slack[lo]),
                 ]
             ),
+            np.concatenate([extra[up], extra[lo]]),
         )
         self._add_equalities(rows.J[fixed], value[fixed], "frozen")
 
@@ -574,6 +604,12 @@ def certify(
             statuses[k], y_ref = "zero violation", y  # admissible, attains the minimum 0
         else:
             statuses[k], y_ref = _solve_level(clarabel, settings, admissible, level_rows)
+            if y_ref is None and admissible.wide.any():  # the frozen rows widened
+                first = statuses[k]
+                statuses[k], y_ref = _solve_level(
+                    clarabel, settings, admissible, level_rows, widened=True
+                )
+                statuses[k] = f"{first}; widened rows: {statuses[k]}"
         if admissible is None or y_ref is None:
             failed.append(k)
             references[k] = np.nan
@@ -631,7 +667,7 @@ def certify(
 
 
 def _solve_level(
-    clarabel: Any, settings: list[Any], admissible: _Admissible, rows: _Rows
+    clarabel: Any, settings: list[Any], admissible: _Admissible, rows: _Rows, widened: bool = False
 ) -> tuple[str, NDArray[np.float64] | None]:
     """The reference SOCP of one level: (status text, reference point or None).
 
@@ -651,11 +687,12 @@ def _solve_level(
         return "unique point", y_p
 
     # inequalities on y alone, in z; rows that z cannot move are checked, then dropped
+    f = admissible.bounds(widened)
     G = admissible.F @ Z
-    g = admissible.f - admissible.F @ y_p
+    g = f - admissible.F @ y_p
     scale = 1.0 + np.abs(admissible.F).max(axis=1, initial=0.0)
     moving = np.abs(G).max(axis=1, initial=0.0) > RANK_RTOL * scale
-    if (g[~moving] < -RECHECK_TOL * (1.0 + np.abs(admissible.f[~moving]))).any():
+    if (g[~moving] < -RECHECK_TOL * (1.0 + np.abs(f[~moving]))).any():
         return "the admissible equalities violate an inequality row", None
     G, g = G[moving], g[moving]
 

@@ -62,7 +62,7 @@ from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError
 from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP
 from ..level import Level
-from ..qp import EXACT_SOLVERS, SOLVER_MODULES, QPResult, QPSolver
+from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
 
@@ -419,6 +419,8 @@ class HierarchicalQP(Backend):
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
         # continuous task transitions (tpqp/backends/transitions.py) wrap the strict cascade
         inner = getattr(self, "_strict_pass", False)  # set by transitions.solve_continuous
+        if not inner:  # one deadline per solve, shared by every QP of every cascade pass
+            self._deadline = time.perf_counter() + self.profile.time_limit
         if self.options["transitions"] == "continuous" and not inner:
             from .transitions import solve_continuous
 
@@ -743,13 +745,23 @@ class HierarchicalQP(Backend):
         slot: Any = "minimum norm" if k is None else k
         result = self._run(state, solver, qp, slot)
         path = f"qp:{solver}"
-        if result.status is not Status.SOLVED:
+        if self.polish and result.x is not None and result.status in UNCONVERGED:
+            # an unconverged iterate: the exact polish may finish it, before any retry
+            finished, _ = self._polished(state, k, qp, result.x, solver)
+            if finished is not None:
+                result = QPResult(finished, Status.SOLVED, f"{result.native}, polished")
+                path += " (polished)"
+        if result.status is not Status.SOLVED and result.status is not Status.TIME_LIMIT:
             # x0 is feasible by construction, so a failure here is the solver's,
             # not the problem's: retry with proximal iterations from that point
             state.fallbacks.append((k, result.native))
             result = self._proximal(state, solver, qp, slot)
             path = f"qp:{solver}+proximal"
         fallback = self.options["fallback"]
+        if result.status is Status.TIME_LIMIT:  # no retry can help: the solve's time is spent
+            where = "the minimum-norm step" if k is None else f"level {k}"
+            native = f"{result.native} ({self.profile.time_limit:g} s per solve, at {where})"
+            return None, path, self._failure(state, k, solver, result.status, native)
         if result.status is not Status.SOLVED and fallback is not None:
             state.fallbacks.append((k, result.native))
             result = self._run(state, fallback, qp, slot)
@@ -848,18 +860,30 @@ class HierarchicalQP(Backend):
     def _polish_function(self) -> Any:
         polish_qp: Any  # a numba dispatcher or its numpy reference
         if self._polish_qp is None:
+            ready = time.perf_counter()
             if self.kernel == "numba":
                 from ..kernels.levelqp_numba import polish_qp
             else:
                 from ..kernels.levelqp import polish_qp
+            one, box = np.ones(1), np.ones((1, 1))  # compiled (or loaded) now, on a 1-row QP
+            polish_qp(box, one, box, -one, one, one, one, 1e-9, 8, 20)
             self._polish_qp = polish_qp
+            # set-up, not the solve's time (outside a solve there is no deadline yet)
+            self._deadline = getattr(self, "_deadline", 0.0) + time.perf_counter() - ready
         return self._polish_qp
 
     def _run(self, state: _Cascade, solver: str, qp: LevelQP, slot: Any) -> QPResult:
         """One QP solver call, timed and counted; unpolished, an answer worse than ``x0``
         is refused."""
+        if solver not in self._qp:  # its first use imports it: set-up, not the solve's time
+            ready = time.perf_counter()
+            self._qp_solver(solver)
+            self._deadline += time.perf_counter() - ready
         start = time.perf_counter()
-        result = self._qp_solver(solver).solve(qp.H, qp.f, qp.C, qp.lo, qp.hi, slot=slot)
+        left = self._deadline - start  # the time left of this solve
+        result = self._qp_solver(solver).solve(
+            qp.H, qp.f, qp.C, qp.lo, qp.hi, slot=slot, time_limit=left
+        )
         elapsed = time.perf_counter() - start
         native_time = float(getattr(result, "time", 0.0) or 0.0)
         state.qp_time += native_time if native_time > 0.0 else elapsed

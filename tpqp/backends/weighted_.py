@@ -45,6 +45,7 @@ point satisfies the hard rows (a solver that returned a wrong, often huge,
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -244,6 +245,7 @@ class WeightedQP(Backend):
         )  # fmt: skip
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        deadline = time.perf_counter() + self.profile.time_limit  # the whole solve's
         qp = self.problem(levels, n)
         H, f, C, lo, hi = qp.H, qp.f, qp.C, qp.lower, qp.upper
         const, hard_rows, slack_rows = qp.const, qp.hard_rows, qp.slack_rows
@@ -255,7 +257,8 @@ class WeightedQP(Backend):
             result = _unconstrained(H, f)
             extras["closed_form"] = True
         else:
-            result = self.qp.solve(H, f, C, lo, hi, slot="weighted")
+            left = deadline - time.perf_counter()
+            result = self.qp.solve(H, f, C, lo, hi, slot="weighted", time_limit=left)
         common: dict[str, Any] = {
             "backend": self.name,
             "options": dict(self.options),

@@ -53,7 +53,12 @@ class QpsolversAdapter(Adapter):
         lo: NDArray[np.float64],
         hi: NDArray[np.float64],
         slot: Any,
+        time_limit: float,
     ) -> QPResult:
+        late = self.out_of_time(time_limit)
+        if late is not None:
+            return late
+        begin = time.perf_counter()
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G: Any = np.vstack([C[upper], -C[lower]])
         h = np.concatenate([hi[upper], -lo[lower]])
@@ -65,9 +70,11 @@ class QpsolversAdapter(Adapter):
             warnings.simplefilter("ignore")
             start = time.perf_counter()
             solution = self._qpsolvers.solve_problem(
-                problem, solver=self.facts.name, **self.settings
+                problem, solver=self.facts.name, **self.limited(time_limit)
             )
             seconds = time.perf_counter() - start
+        inside = getattr(solution, "solve_time", None) or seconds  # qpsolvers >= 4.4 times it
+        self.overhead = max(time.perf_counter() - begin - float(inside), 0.0)
         if solution.found:
             return QPResult(np.asarray(solution.x, dtype=float), Status.SOLVED, "solved", seconds)
         if self._read_status is None:
@@ -78,7 +85,7 @@ class QpsolversAdapter(Adapter):
                 "(native=True reads it)",
                 seconds,
             )
-        return self.failure(self._read_status(solution.extras or {}), seconds)
+        return self.failure(self._read_status(solution.extras or {}), seconds, solution.x)
 
 
 #: the adapter class of this module (looked up by :class:`~tpqp.qp.QPSolver`)
