@@ -164,7 +164,6 @@ def _check_out_dir(path: str) -> str:
     return path
 
 
-
 def _median_time(solver: Solver, levels, repeat: int) -> float:
     times = np.empty(repeat)
     for i in range(repeat):
@@ -610,44 +609,94 @@ def build_parser() -> argparse.ArgumentParser:
         "  tpqp bench --backend icat --seeds 0-99 --workers 2 "
         "--sweep icat:reg_threshold=0.001,0.01,0.1",
     )  # fmt: skip
-    bench.add_argument("--scenario", action="append", metavar="S",
-                       help="scenario (repeatable; default: the embedded set, see tpqp list)")
-    bench.add_argument("--backend", action="append", metavar="B",
-                       help="backend (repeatable; default: every installed one)")
-    bench.add_argument("--profile", default="default", choices=list(PROFILES),
-                       help="tolerance profile of the QP backends (default: default)")
+    bench.add_argument(
+        "--scenario",
+        action="append",
+        metavar="S",
+        help="scenario (repeatable; default: the embedded set, see tpqp list)",
+    )
+    bench.add_argument(
+        "--backend",
+        action="append",
+        metavar="B",
+        help="backend (repeatable; default: every installed one)",
+    )
+    bench.add_argument(
+        "--profile",
+        default="default",
+        choices=list(PROFILES),
+        help="tolerance profile of the QP backends (default: default)",
+    )
     bench.add_argument("--steps", type=_positive, help="steps per run (default: the horizon)")
-    bench.add_argument("--seeds", type=_seeds, metavar="K|A-B|A,B,...",
-                       help=f"K: seeds 0..K-1 (default {DEFAULT_SEEDS}; --quick {QUICK_SEEDS}); "
-                       "A-B: A to B inclusive; A,B,...: these seeds (ranges allowed in lists)")
-    bench.add_argument("--quick", action="store_true",
-                       help="2 scenarios, short runs (under a minute); with --scaling: "
-                       "fewer sizes")
-    bench.add_argument("--full", action="store_true",
-                       help="every installed backend on every 7- and 4-joint scenario "
-                       "(default: 11 backends, 6 scenarios, about 5 minutes)")
-    bench.add_argument("--option", action="append", metavar="BACKEND:KEY=VALUE",
-                       help="a backend option (repeatable; VALUE read as a number, "
-                       "true/false or text), e.g. --option icat:eta=0.5")
-    bench.add_argument("--scaling", action="store_true",
-                       help="cost per solve versus variables (6..50) and levels (1..10)")
-    bench.add_argument("--sweep", action="append", metavar="BACKEND:KEY=V1,V2,...",
-                       help="run every value of a backend option (repeatable: the cartesian "
-                       "product); rows labelled e.g. icat[reg_threshold=0.01]")
-    bench.add_argument("--workers", type=_positive, metavar="N",
-                       help="run the (scenario, seed, option set) units on a local Dask "
-                       "cluster of N worker processes (needs tpqp[dist])")
-    bench.add_argument("--scheduler", metavar="ADDRESS",
-                       help="run them on the Dask scheduler at ADDRESS, e.g. "
-                       "tcp://127.0.0.1:8786 (needs tpqp[dist])")
-    bench.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S",
-                       help="seconds to wait for the scheduler and a worker (default 10)")
-    bench.add_argument("--plant", choices=["ideal", "vehicle-lag"],
-                       help="plant model of every run (default: each scenario's own, ideal "
-                       "for most); recorded in the rows' options")
-    bench.add_argument("--coordination", action="store_true",
-                       help="arm-vehicle coordination for every backend: a second solve for "
-                       "the arm alone with the measured vehicle velocity")
+    bench.add_argument(
+        "--seeds",
+        type=_seeds,
+        metavar="K|A-B|A,B,...",
+        help=f"K: seeds 0..K-1 (default {DEFAULT_SEEDS}; --quick {QUICK_SEEDS}); "
+        "A-B: A to B inclusive; A,B,...: these seeds (ranges allowed in lists)",
+    )
+    bench.add_argument(
+        "--quick",
+        action="store_true",
+        help="2 scenarios, short runs (under a minute); with --scaling: fewer sizes",
+    )
+    bench.add_argument(
+        "--full",
+        action="store_true",
+        help="every installed backend on every 7- and 4-joint scenario "
+        "(default: 11 backends, 6 scenarios, about 5 minutes)",
+    )
+    bench.add_argument(
+        "--option",
+        action="append",
+        metavar="BACKEND:KEY=VALUE",
+        help="a backend option (repeatable; VALUE read as a number, "
+        "true/false or text), e.g. --option icat:eta=0.5",
+    )
+    bench.add_argument(
+        "--scaling",
+        action="store_true",
+        help="cost per solve versus variables (6..50) and levels (1..10)",
+    )
+    bench.add_argument(
+        "--sweep",
+        action="append",
+        metavar="BACKEND:KEY=V1,V2,...",
+        help="run every value of a backend option (repeatable: the cartesian "
+        "product); rows labelled e.g. icat[reg_threshold=0.01]",
+    )
+    bench.add_argument(
+        "--workers",
+        type=_positive,
+        metavar="N",
+        help="run the (scenario, seed, option set) units on a local Dask "
+        "cluster of N worker processes (needs tpqp[dist])",
+    )
+    bench.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run them on the Dask scheduler at ADDRESS, e.g. "
+        "tcp://127.0.0.1:8786 (needs tpqp[dist])",
+    )
+    bench.add_argument(
+        "--timeout",
+        type=_positive_float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the scheduler and a worker (default 10)",
+    )
+    bench.add_argument(
+        "--plant",
+        choices=["ideal", "vehicle-lag"],
+        help="plant model of every run (default: each scenario's own, ideal "
+        "for most); recorded in the rows' options",
+    )
+    bench.add_argument(
+        "--coordination",
+        action="store_true",
+        help="arm-vehicle coordination for every backend: a second solve for "
+        "the arm alone with the measured vehicle velocity",
+    )
     bench.add_argument("--rerun", action="store_true", help="run again rows already in --out")
     bench.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                        help=f"output directory (default: {DEFAULT_OUT})")  # fmt: skip
@@ -660,24 +709,40 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend hqp-daqp --plot grasp.png",
     )  # fmt: skip
     simulate.add_argument("scenario", help="scenario name (see tpqp list)")
-    simulate.add_argument("--backend", action="append", metavar="B",
-                          help="backend (repeatable; default: icat and hqp-daqp)")
+    simulate.add_argument(
+        "--backend",
+        action="append",
+        metavar="B",
+        help="backend (repeatable; default: icat and hqp-daqp)",
+    )
     simulate.add_argument("--seed", type=_seed, default=0, help="scenario seed (default 0)")
-    simulate.add_argument("--option", action="append", metavar="BACKEND:KEY=VALUE",
-                          help="a backend option (repeatable), e.g. --option tp:pinv=dls")
+    simulate.add_argument(
+        "--option",
+        action="append",
+        metavar="BACKEND:KEY=VALUE",
+        help="a backend option (repeatable), e.g. --option tp:pinv=dls",
+    )
     simulate.add_argument("--steps", type=_positive, help="steps (default: the horizon)")
-    simulate.add_argument("--out", metavar="FILE",
-                          help="write the metrics table (.csv, .json or .md)")
+    simulate.add_argument(
+        "--out", metavar="FILE", help="write the metrics table (.csv, .json or .md)"
+    )
     simulate.add_argument("--plot", metavar="PNG", help="plot errors and velocity jumps")
-    simulate.add_argument("--plant", choices=["ideal", "vehicle-lag"],
-                          help="plant model (default: the scenario's own, ideal for most)")
-    simulate.add_argument("--coordination", action="store_true",
-                          help="arm-vehicle coordination: a second solve for the arm alone "
-                               "with the measured vehicle velocity")
+    simulate.add_argument(
+        "--plant",
+        choices=["ideal", "vehicle-lag"],
+        help="plant model (default: the scenario's own, ideal for most)",
+    )
+    simulate.add_argument(
+        "--coordination",
+        action="store_true",
+        help="arm-vehicle coordination: a second solve for the arm alone "
+        "with the measured vehicle velocity",
+    )
     simulate.set_defaults(func=cmd_simulate)  # fmt: skip
 
     report = sub.add_parser(
-        "report", help="rebuild report.md and its plots from saved results",
+        "report",
+        help="rebuild report.md and its plots from saved results",
         epilog="example: tpqp report bench-results",
     )
     report.add_argument("directory", help="a tpqp bench output directory")

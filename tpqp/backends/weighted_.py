@@ -134,9 +134,7 @@ class WeightedQP(Backend):
             # scaled objective) looks flat to them, and OSQP called 284 of 400
             # strictly convex QPs of uvms-reach "dual infeasible". At the
             # profile's tolerance they hold only for a real certificate.
-            self.qp.settings.update(
-                eps_prim_inf=self.profile.tol, eps_dual_inf=self.profile.tol
-            )
+            self.qp.settings.update(eps_prim_inf=self.profile.tol, eps_dual_inf=self.profile.tol)
 
     def weights(self, levels: Sequence[Level]) -> tuple[list[float | None], float]:
         """Per level its weight ``beta_k`` (None for a hard level), and ``epsilon``.

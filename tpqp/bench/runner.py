@@ -280,7 +280,6 @@ def error_row(scenario: str, backend: str, profile: str, seed: int, message: str
     return row
 
 
-
 def _trace_arrays(result: Any) -> dict[str, np.ndarray]:
     """The series of one run's trace file (see :mod:`tpqp.bench.schema`)."""
     speed = np.linalg.norm(result.ydot, axis=1)
@@ -460,8 +459,11 @@ def merge_unit(
     """
     for key, row in new_rows.items():
         scenario, seed, host = key[0], key[3], row.get("host", "")
-        group = {k2: v for k2, v in existing.items()
-                 if k2[0] == scenario and k2[3] == seed and v.get("host", "") == host}
+        group = {
+            k2: v
+            for k2, v in existing.items()
+            if k2[0] == scenario and k2[3] == seed and v.get("host", "") == host
+        }
         group.update({k2: v for k2, v in new_rows.items() if v.get("host", "") == host})
         medians = {
             k2[1]: v["warm_median_s"]

@@ -35,6 +35,7 @@ if TYPE_CHECKING:  # mypy checks that the robots are what the tasks read
     def _conforms(arm: FixedBaseArm, uvms: UVMS) -> tuple[Robot, VehicleRobot]:
         return arm, uvms
 
+
 __all__ = [
     "EXAMPLE_ROBOT_TOOL_FRAMES",
     "FixedBaseArm",
