@@ -1,24 +1,24 @@
-"""Lexicographic certificate of a solution.
+r"""Lexicographic certificate of a solution.
 
 A control vector ``ydot`` is lexicographically optimal for a hierarchy when,
-for every soft level ``k``, its level-``k`` violation :math:`v_k(\\dot y)`
+for every soft level ``k``, its level-``k`` violation :math:`v_k(\dot y)`
 (as in :func:`tpqp.violations`) equals the least level-``k`` violation
 reachable without increasing the violation of any higher soft level, every
 hard level's rows holding exactly:
 
 .. math::
 
-    r_k = \\min_y v_k(y) \\quad \\text{s.t.} \\quad
-    v_i(y) \\le v_i(\\dot y) \\;\\; \\forall\\, i < k \\text{ soft}, \\qquad
-    l_h \\le J_h y \\le u_h \\;\\; \\forall\\, h \\text{ hard}
+    r_k = \min_y v_k(y) \quad \text{s.t.} \quad
+    v_i(y) \le v_i(\dot y) \;\; \forall\, i < k \text{ soft}, \qquad
+    l_h \le J_h y \le u_h \;\; \forall\, h \text{ hard}
 
-and the gap is :math:`g_k = v_k(\\dot y) - r_k`. A hard level is a
+and the gap is :math:`g_k = v_k(\dot y) - r_k`. A hard level is a
 constraint of every reference problem wherever it stands in the list; its
-own gap is its violation :math:`v_h(\\dot y)`.
+own gap is its violation :math:`v_h(\dot y)`.
 
 Traded tolerance
 ----------------
-A level passes when :math:`-t \\max(1, r_k) \\le g_k \\le t` (``t`` = ``tol``). A
+A level passes when :math:`-t \max(1, r_k) \le g_k \le t` (``t`` = ``tol``). A
 gap *below* ``-t max(1, r_k)`` fails too, and is reported in
 :attr:`Certificate.traded` (relative to a large reference :math:`r_k`, as the
 conic reference is accurate relative to its own size: a reference of 12.8 has
@@ -27,14 +27,14 @@ been seen 1.8e-5 above the optimum that two active-set solvers agreed on):
 optimal sets can, which it can only do by spending a higher level's
 tolerance there. Such trades are cheap: at a higher level ``i`` with a
 non-zero optimal violation the violation is flat to first order along its
-optimal set, so exceeding it by :math:`d \\le t` moves ``J_i y`` by about
-:math:`\\sqrt{d}` and may lower a lower level by as much. For example,
-rows ``x_1 = 1`` and ``x_1 = -1`` at level 0 (optimum :math:`\\sqrt 2` at
+optimal set, so exceeding it by :math:`d \le t` moves ``J_i y`` by about
+:math:`\sqrt{d}` and may lower a lower level by as much. For example,
+rows ``x_1 = 1`` and ``x_1 = -1`` at level 0 (optimum :math:`\sqrt 2` at
 :math:`x_1 = 0`) and ``x_1 = 1`` at level 1 (optimum 1): the point
-:math:`x_1 = \\epsilon` exceeds level 0 by
-:math:`d = \\sqrt{2 + 2\\epsilon^2} - \\sqrt 2 \\approx \\epsilon^2/\\sqrt 2`,
-within ``t`` for :math:`\\epsilon = 10^{-3.5}`, and lowers level 1 by
-:math:`\\epsilon \\approx 2^{1/4} \\sqrt d`, far more than ``t``: the
+:math:`x_1 = \epsilon` exceeds level 0 by
+:math:`d = \sqrt{2 + 2\epsilon^2} - \sqrt 2 \approx \epsilon^2/\sqrt 2`,
+within ``t`` for :math:`\epsilon = 10^{-3.5}`, and lowers level 1 by
+:math:`\epsilon \approx 2^{1/4} \sqrt d`, far more than ``t``: the
 certificate fails it as traded.
 
 Reference path
@@ -46,10 +46,10 @@ variables ``y``, an epigraph variable ``s`` and per-row violations ``t``:
 
 .. math::
 
-    \\min\\; s \\quad \\text{s.t.} \\quad
-    J_k y - t_k \\le u_k,\\;\\; -J_k y - t_k \\le -l_k \\;\\;(\\text{finite bounds only}),
-    \\quad t_k \\ge 0 \\;\\;(\\text{implied on equality rows}),
-    \\quad \\|t_k\\|_2 \\le s,
+    \min\; s \quad \text{s.t.} \quad
+    J_k y - t_k \le u_k,\;\; -J_k y - t_k \le -l_k \;\;(\text{finite bounds only}),
+    \quad t_k \ge 0 \;\;(\text{implied on equality rows}),
+    \quad \|t_k\|_2 \le s,
 
 over the admissible set of the higher levels (below). The reported reference
 is not clarabel's objective: it is :math:`v_k(y_{ref})`, recomputed from the
@@ -64,16 +64,16 @@ The admissible set of the higher levels
 ---------------------------------------
 Taken literally, the definition is ill-conditioned where it matters most:
 at a level that is optimal with a non-zero violation :math:`r_i`, loosening
-the budget :math:`v_i \\le r_i` by :math:`\\epsilon` lets the lower levels gain
-about :math:`\\sqrt{2 r_i \\epsilon}` (the violation is flat to first order
+the budget :math:`v_i \le r_i` by :math:`\epsilon` lets the lower levels gain
+about :math:`\sqrt{2 r_i \epsilon}` (the violation is flat to first order
 along the level's optimal set). A norm budget relaxed by round-off (1e-9)
 reports gaps of 1e-5 for exact lexicographic solutions. So a higher soft
 level ``i`` enters the problems of the lower levels in one of two forms:
 
-- level ``i`` passed (:math:`g_i \\le` ``tol``): its optimal set, through an
-  exact equivalent of :math:`v_i(y) \\le r_i`. The optimal violation vector
+- level ``i`` passed (:math:`g_i \le` ``tol``): its optimal set, through an
+  exact equivalent of :math:`v_i(y) \le r_i`. The optimal violation vector
   :math:`t_i^*` is unique (minimum-norm point of a convex set), so
-  :math:`v_i(y) \\le r_i` holds exactly when no row violates more than at the
+  :math:`v_i(y) \le r_i` holds exactly when no row violates more than at the
   reference point :math:`y_i`; then rows violated at :math:`y_i` (and equality
   rows) have the same :math:`J y` at every optimal point, so they become
   equalities :math:`J y = J y_i` (eliminated: ``y = y_p + Z z``, ``Z`` an
@@ -83,7 +83,7 @@ level ``i`` enters the problems of the lower levels in one of two forms:
   the row, as its round-off; the lower levels' references spend all of it,
   so it is kept at about 100 times the round-off). When :math:`g_i = 0`
   this is the definition;
-  when :math:`0 < g_i \\le` ``tol`` the lower levels are compared with the
+  when :math:`0 < g_i \le` ``tol`` the lower levels are compared with the
   lexicographic optimum rather than with a budget loosened by
   ``ydot``'s own slack (a ``ydot`` that spends that slack on a lower level
   gets a negative gap there, which fails as traded when it is below
@@ -92,8 +92,8 @@ level ``i`` enters the problems of the lower levels in one of two forms:
   positive gap here is a lower bound of the literal gap: it never fails a
   level the definition passes.
 - level ``i`` failed (:math:`g_i >` ``tol``, or its reference failed): the
-  norm budget of the definition, :math:`\\|t_i\\|_2 \\le b_i` with
-  :math:`b_i = v_i(\\dot y) + 10^{-9} (1 + v_i(\\dot y))` (:data:`BUDGET_SLACK`,
+  norm budget of the definition, :math:`\|t_i\|_2 \le b_i` with
+  :math:`b_i = v_i(\dot y) + 10^{-9} (1 + v_i(\dot y))` (:data:`BUDGET_SLACK`,
   against round-off), an SOC constraint with ``t_i`` as for level ``k``,
   widened if needed to hold each accepted reference point (which met it
   within the re-check tolerance). The gaps below a failed level are best
@@ -188,7 +188,7 @@ _ACCEPTED = ("Solved", "AlmostSolved")
 
 @dataclass(frozen=True)
 class Certificate:
-    """Result of :func:`certify`: per level, how far ``ydot`` is from the
+    r"""Result of :func:`certify`: per level, how far ``ydot`` is from the
     lexicographic optimum.
 
     Attributes:
@@ -197,7 +197,7 @@ class Certificate:
         tol: the tolerance on gaps and hard violations.
         gaps: per level, ``violations - references``, shape (N,); NaN where
             the reference solve failed; for a hard level, its violation.
-        violations: per level, :math:`v_k(\\dot y)`, shape (N,).
+        violations: per level, :math:`v_k(\dot y)`, shape (N,).
         references: per level, the least violation :math:`r_k` reachable
             without increasing a higher level's violation, recomputed from
             the reference point, shape (N,); 0 for hard levels and levels
@@ -331,7 +331,7 @@ class _Rows:
         self.count = int(keep.sum())
 
     def row_violation(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Per row, :math:`\\max(J y - u, 0) + \\max(l - J y, 0)` (infinite bounds give 0),
+        r"""Per row, :math:`\max(J y - u, 0) + \max(l - J y, 0)` (infinite bounds give 0),
         scaled."""
         Jy = self.J @ y
         return np.maximum(Jy - self.upper, 0.0) + np.maximum(self.lower - Jy, 0.0)

@@ -1,11 +1,11 @@
-"""The numeric problem: priority levels at one instant.
+r"""The numeric problem: priority levels at one instant.
 
 A hierarchy is a sequence of :class:`Level`, highest priority first, all
 acting on the same control vector ``ydot`` of size ``n``. A level carries
 the fields both families of backends need:
 
 - the analytic cascades (``tp``, ``icat``) read ``J``, ``xdot`` (the
-  reference rate :math:`\\bar{\\dot x}`) and ``activation``;
+  reference rate :math:`\bar{\dot x}`) and ``activation``;
 - the hierarchical QPs read ``J``, ``lower``, ``upper`` (bounds on
   ``J @ ydot``), ``hard`` and, when asked to, ``activation``.
 

@@ -136,9 +136,9 @@ def damped_pinv(A: ArrayLike, damping: float) -> NDArray[np.float64]:
 
 
 def raised_cosine(s: ArrayLike, threshold: float, peak: float) -> NDArray[np.float64]:
-    """Bell-shaped regularization ``p(s)``: ``peak`` at 0, 0 for ``s >= threshold``.
+    r"""Bell-shaped regularization ``p(s)``: ``peak`` at 0, 0 for ``s >= threshold``.
 
-    .. math:: p(s) = \\lambda_{max} (1 + \\cos(\\pi s / s^*)) / 2,  0 <= s < s^*
+    .. math:: p(s) = \lambda_{max} (1 + \cos(\pi s / s^*)) / 2,  0 <= s < s^*
 
     Args:
         s: non-negative values (singular values or eigenvalues).
@@ -220,12 +220,12 @@ def icat_pinv(
     reg_max: float = 0.01,
     eta: float = 1.0,
 ) -> NDArray[np.float64]:
-    """The iCAT regularized pseudo-inverse ``X^{#,A,Q}``.
+    r"""The iCAT regularized pseudo-inverse ``X^{#,A,Q}``.
 
     .. math::
 
-        M = X^T A X + \\eta (I - Q)^T (I - Q) = V S V^T, \\qquad
-        X^{\\#,A,Q} = (M + V P V^T)^\\# X^T A A
+        M = X^T A X + \eta (I - Q)^T (I - Q) = V S V^T, \qquad
+        X^{\#,A,Q} = (M + V P V^T)^\# X^T A A
 
     with the regularized inverse of ``M`` given by :func:`icat_spectral_map`.
     ``M`` is symmetric positive semi-definite, so its SVD is its eigen

@@ -83,9 +83,9 @@ class Status(enum.Enum):
 
 
 def violations(levels: Sequence[Level], ydot: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per level, the norm of the bound violation of ``J ydot`` (what the certificate compares).
+    r"""Per level, the norm of the bound violation of ``J ydot`` (what the certificate compares).
 
-    .. math:: \\| \\max(J y - u, 0) + \\max(l - J y, 0) \\|_2
+    .. math:: \| \max(J y - u, 0) + \max(l - J y, 0) \|_2
 
     Rows with activation 0 impose nothing and are not counted. The norm is
     computed without overflow (:func:`stable_norm`).

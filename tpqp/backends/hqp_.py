@@ -1,4 +1,4 @@
-"""``hqp-<solver>``: the cascade of hierarchical QPs.
+r"""``hqp-<solver>``: the cascade of hierarchical QPs.
 
 Level ``k`` minimizes the squared violation of its rows while every higher
 level is held at its optimal violation; after the last level the remaining
@@ -7,9 +7,9 @@ minimum-norm solution.
 
 .. math::
 
-    \\min_{\\dot y, w_k} \\tfrac12 \\|w_k\\|^2 + \\tfrac{\\epsilon}{2} \\|z\\|^2
-    \\;\\text{s.t.}\\; l_k \\le J_k \\dot y - w_k \\le u_k,\\;
-    l_i + w_i^{*-} \\le J_i \\dot y \\le u_i + w_i^{*+} \\;(i < k)
+    \min_{\dot y, w_k} \tfrac12 \|w_k\|^2 + \tfrac{\epsilon}{2} \|z\|^2
+    \;\text{s.t.}\; l_k \le J_k \dot y - w_k \le u_k,\;
+    l_i + w_i^{*-} \le J_i \dot y \le u_i + w_i^{*+} \;(i < k)
 
 **Formulation.** Higher *equality* rows are not stacked as equality
 constraints: fixed at their optimal values they are often linearly
@@ -204,14 +204,14 @@ def build_level_qp(
     row_tol: float,
     regularization: float,
 ) -> LevelQP:
-    """One level's QP in ``x = [z; w_I]``, ``ydot = y + Z z``.
+    r"""One level's QP in ``x = [z; w_I]``, ``ydot = y + Z z``.
 
     .. math::
 
-        \\min \\tfrac12 \\|A_w z - b_w\\|^2 + \\tfrac{\\epsilon}{2}\\|z\\|^2
-        + \\tfrac12 \\|W_I w_I\\|^2 \\;\\text{s.t.}\\;
-        lo_h - G y \\le G Z z \\le hi_h - G y,\\;
-        l_I - J_I y \\le J_I Z z - w_I \\le u_I - J_I y
+        \min \tfrac12 \|A_w z - b_w\|^2 + \tfrac{\epsilon}{2}\|z\|^2
+        + \tfrac12 \|W_I w_I\|^2 \;\text{s.t.}\;
+        lo_h - G y \le G Z z \le hi_h - G y,\;
+        l_I - J_I y \le J_I Z z - w_I \le u_I - J_I y
 
     Args:
         level: index of the level in the hierarchy.

@@ -1,12 +1,12 @@
-"""``icat``: the regularized cascade with activations (Simetti & Casalino 2016).
+r"""``icat``: the regularized cascade with activations (Simetti & Casalino 2016).
 
 .. math::
 
-    X_k = J_k Q_{k-1}, \\quad W_k = X_k X_k^{\\#,A_k,Q_{k-1}}, \\quad
-    T_k = X_k^{\\#,A_k,I}
+    X_k = J_k Q_{k-1}, \quad W_k = X_k X_k^{\#,A_k,Q_{k-1}}, \quad
+    T_k = X_k^{\#,A_k,I}
 
-    Q_k = Q_{k-1} (I - T_k X_k), \\quad
-    \\rho_k = \\rho_{k-1} + Q_{k-1} T_k W_k (\\bar{\\dot x}_k - J_k \\rho_{k-1})
+    Q_k = Q_{k-1} (I - T_k X_k), \quad
+    \rho_k = \rho_{k-1} + Q_{k-1} T_k W_k (\bar{\dot x}_k - J_k \rho_{k-1})
 
 How it is computed (same numbers as :func:`tpqp.linalg.icat_pinv`, fewer
 flops and LAPACK calls):

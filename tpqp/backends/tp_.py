@@ -1,10 +1,10 @@
-"""``tp``: the classic task-priority cascade (Siciliano & Slotine 1991).
+r"""``tp``: the classic task-priority cascade (Siciliano & Slotine 1991).
 
 .. math::
 
-    W = J_k Q_{k-1}, \\quad
-    \\rho_k = \\rho_{k-1} + Q_{k-1} W^\\# (\\bar{\\dot x}_k - J_k \\rho_{k-1}), \\quad
-    Q_k = Q_{k-1} (I - W^\\# W)
+    W = J_k Q_{k-1}, \quad
+    \rho_k = \rho_{k-1} + Q_{k-1} W^\# (\bar{\dot x}_k - J_k \rho_{k-1}), \quad
+    Q_k = Q_{k-1} (I - W^\# W)
 
 Activations are binary here: a row is in the stack when its activation is
 above zero and out of it otherwise, so rows switching on and off make the
@@ -93,7 +93,7 @@ class PackBuffers:
 
 
 class AnalyticCascade(Backend):
-    """Base of the analytic cascades: kernels, packing and hard levels.
+    r"""Base of the analytic cascades: kernels, packing and hard levels.
 
     Options shared by ``tp`` and ``icat``:
         kernel: ``"numba"`` (default; the compiled level loop of
@@ -120,9 +120,9 @@ class AnalyticCascade(Backend):
 
        .. math::
 
-           s = \\min\\Big(1, \\min_{i: a_i > u_i - c_i} \\frac{u_i - c_i}{a_i},
-           \\min_{i: a_i < l_i - c_i} \\frac{l_i - c_i}{a_i}\\Big),
-           \\quad c = J_h y_h, \\; a = J_h (y - y_h).
+           s = \min\Big(1, \min_{i: a_i > u_i - c_i} \frac{u_i - c_i}{a_i},
+           \min_{i: a_i < l_i - c_i} \frac{l_i - c_i}{a_i}\Big),
+           \quad c = J_h y_h, \; a = J_h (y - y_h).
 
        Without hard equality rows ``y_h = 0`` and this is tpik's uniform
        scaling of ``ydot`` into a velocity box. ``s`` is recorded in

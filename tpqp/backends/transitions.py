@@ -1,4 +1,4 @@
-"""Continuous task transitions for the hierarchical-QP cascade (option ``transitions``).
+r"""Continuous task transitions for the hierarchical-QP cascade (option ``transitions``).
 
 The strict cascade (``transitions="strict"``, the default) enforces a row fully
 from its first non-zero activation and drops it at activation 0, so its
@@ -30,10 +30,10 @@ Per control step:
 
    .. math::
 
-       \\text{equality row: } l' = u' = a\\, \\bar{\\dot x} + (1 - a)\\, p
+       \text{equality row: } l' = u' = a\, \bar{\dot x} + (1 - a)\, p
 
-       \\text{inequality row: } l' = a\\, l + (1 - a) \\min(l, p),\\quad
-       u' = a\\, u + (1 - a) \\max(u, p)
+       \text{inequality row: } l' = a\, l + (1 - a) \min(l, p),\quad
+       u' = a\, u + (1 - a) \max(u, p)
 
    (an infinite bound stays infinite), with activation 1 on those rows.
 

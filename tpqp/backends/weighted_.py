@@ -1,11 +1,11 @@
-"""``weighted-<solver>``: soft priorities, one QP (the baseline, as pink and mink do).
+r"""``weighted-<solver>``: soft priorities, one QP (the baseline, as pink and mink do).
 
 .. math::
 
-    \\min_{\\dot y, w} \\sum_k \\beta_k \\left( \\|J_{e,k} \\dot y - l_{e,k}\\|^2
-    + \\|w_{I,k}\\|^2 \\right) + \\epsilon \\|\\dot y\\|^2
-    \\;\\text{s.t.}\\; l_{I,k} \\le J_{I,k} \\dot y - w_{I,k} \\le u_{I,k},
-    \\; \\text{hard rows hold}
+    \min_{\dot y, w} \sum_k \beta_k \left( \|J_{e,k} \dot y - l_{e,k}\|^2
+    + \|w_{I,k}\|^2 \right) + \epsilon \|\dot y\|^2
+    \;\text{s.t.}\; l_{I,k} \le J_{I,k} \dot y - w_{I,k} \le u_{I,k},
+    \; \text{hard rows hold}
 
 The weights are what a careful pink or mink user sets by hand, computed:
 

@@ -1,10 +1,10 @@
-"""The level QP of the hierarchical-QP cascade and its exact polish (numpy reference).
+r"""The level QP of the hierarchical-QP cascade and its exact polish (numpy reference).
 
 A level QP is
 
 .. math::
 
-    \\min_x \\tfrac12 x^T H x + f^T x \\quad \\text{s.t.} \\quad lo \\le C x \\le hi
+    \min_x \tfrac12 x^T H x + f^T x \quad \text{s.t.} \quad lo \le C x \le hi
 
 in ``x = [z; w_I]``: ``z`` the coordinates of the step in the free subspace
 (``ydot = y + Z z``), ``w_I`` one slack per inequality row of the level.
@@ -15,7 +15,7 @@ equalities (the working set ``W``), the equality-constrained problem
 
 .. math::
 
-    \\min_x \\tfrac12 x^T H x + f^T x \\quad \\text{s.t.} \\quad C_W x = b_W
+    \min_x \tfrac12 x^T H x + f^T x \quad \text{s.t.} \quad C_W x = b_W
 
 is solved exactly by the null-space method (QR of ``C_W^T``), and the working
 set is corrected (a violated inactive row added, the worst wrong-signed

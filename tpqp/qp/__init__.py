@@ -1,10 +1,10 @@
-"""One small QP, solved by any solver: the layer under the QP backends.
+r"""One small QP, solved by any solver: the layer under the QP backends.
 
 Every QP the backends build has the form
 
 .. math::
 
-    \\min_x \\tfrac12 x^T H x + f^T x \\quad \\text{s.t.} \\quad lo \\le C x \\le hi
+    \min_x \tfrac12 x^T H x + f^T x \quad \text{s.t.} \quad lo \le C x \le hi
 
 with dense ``H`` (positive definite), two-sided rows and ``±inf`` allowed in
 the bounds (no equality constraints: the backends eliminate them). A

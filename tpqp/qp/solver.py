@@ -40,13 +40,13 @@ def _facts(solver: str) -> SolverFacts:
 
 
 class QPSolver:
-    """Solve small dense QPs with one solver at one accuracy profile.
+    r"""Solve small dense QPs with one solver at one accuracy profile.
 
     Every QP has the form
 
     .. math::
 
-        \\min_x \\tfrac12 x^T H x + f^T x \\quad \\text{s.t.} \\quad lo \\le C x \\le hi
+        \min_x \tfrac12 x^T H x + f^T x \quad \text{s.t.} \quad lo \le C x \le hi
 
     with dense ``H`` (positive definite), two-sided rows and ``±inf`` allowed
     in the bounds. The answer's status is mapped from the solver's native

@@ -1,4 +1,4 @@
-"""A Pinocchio model with its current state (pink's ``Configuration``).
+r"""A Pinocchio model with its current state (pink's ``Configuration``).
 
 :class:`RobotModel` holds the Pinocchio model, its data and one state. Setting
 the state computes the kinematics once (``pin.computeJointJacobians``, which
@@ -9,7 +9,7 @@ ten tasks costs one kinematics pass, not ten.
 Velocity convention, stated once here and converted at this edge
 only: tpqp's control vector is
 
-.. math:: \\dot y = [\\dot q; v_b; \\omega_b] \\in R^{l + 6}
+.. math:: \dot y = [\dot q; v_b; \omega_b] \in R^{l + 6}
 
 (arm joints first, then the vehicle linear and angular velocity projected on
 the vehicle frame ``<b>``), whereas Pinocchio's free-flyer velocity is

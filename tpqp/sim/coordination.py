@@ -1,4 +1,4 @@
-"""The arm-vehicle coordination scheme: a second solve for the arm with the measured vehicle.
+r"""The arm-vehicle coordination scheme: a second solve for the arm with the measured vehicle.
 
 Simetti and Casalino's scheme for a vehicle that tracks velocity commands
 slowly (TRIDENT; GRAAL-Lab/tpik's ``CoordinationArmVehicleSolver``): every
@@ -13,9 +13,9 @@ control step solves the hierarchy twice.
 
    .. math::
 
-       J_k = [J_{k,q}\\; J_{k,v}] \\;\\to\\; J_{k,q},\\qquad
-       \\bar{\\dot x}_k \\to \\bar{\\dot x}_k - J_{k,v} v_m,\\qquad
-       [l_k, u_k] \\to [l_k - J_{k,v} v_m,\\; u_k - J_{k,v} v_m],
+       J_k = [J_{k,q}\; J_{k,v}] \;\to\; J_{k,q},\qquad
+       \bar{\dot x}_k \to \bar{\dot x}_k - J_{k,v} v_m,\qquad
+       [l_k, u_k] \to [l_k - J_{k,v} v_m,\; u_k - J_{k,v} v_m],
 
    activations and hardness unchanged, except that a row whose arm part
    ``J_{k,q}`` is identically zero (a vehicle-only objective: altitude,

@@ -1,4 +1,4 @@
-"""Plant models: what the robot does with the velocity a backend commands.
+r"""Plant models: what the robot does with the velocity a backend commands.
 
 A control step ``k`` (period ``dt``) sends the command ``ydot_cmd = [qdot_cmd;
 v_cmd]`` (``v = [v_b; w_b]``, the vehicle twist in vehicle axes) to the
@@ -17,15 +17,15 @@ relative to the water with time constant ``tau_i`` and an acceleration
 
 .. math::
 
-    \\dot v_i = \\mathrm{clip}\\big((v_{cmd,i} - v_i) / \\tau_i,\\, -a_i,\\, a_i\\big),
+    \dot v_i = \mathrm{clip}\big((v_{cmd,i} - v_i) / \tau_i,\, -a_i,\, a_i\big),
 
 discretized exactly for a command held over the step (zero-order hold),
 then limited:
 
 .. math::
 
-    v_{i,k+1} = v_{i,k} + \\mathrm{clip}\\big((v_{cmd,i} - v_{i,k})(1 - e^{-dt/\\tau_i}),
-    \\, -a_i dt,\\, a_i dt\\big)
+    v_{i,k+1} = v_{i,k} + \mathrm{clip}\big((v_{cmd,i} - v_{i,k})(1 - e^{-dt/\tau_i}),
+    \, -a_i dt,\, a_i dt\big)
 
 (without the limit, ``v_k = v_cmd (1 - e^{-k dt / tau})`` from rest for a
 constant command: the sampled step response). The vehicle moves during step
@@ -37,8 +37,8 @@ stationary standard deviation ``s`` per axis, exact in discrete time,
 
 .. math::
 
-    w_{k+1} = \\phi w_k + s \\sqrt{1 - \\phi^2}\\, n_k,\\quad \\phi = e^{-dt/T},
-    \\quad n_k \\sim N(0, I_3), \\quad w_0 = 0.
+    w_{k+1} = \phi w_k + s \sqrt{1 - \phi^2}\, n_k,\quad \phi = e^{-dt/T},
+    \quad n_k \sim N(0, I_3), \quad w_0 = 0.
 
 It adds ``wRb^T c_k`` to the vehicle's linear velocity over ground (vehicle
 axes): what a Doppler velocity log measures, the *measured* vehicle velocity

@@ -1,15 +1,15 @@
-"""Activation functions of inequality objectives.
+r"""Activation functions of inequality objectives.
 
 Inequality activation, for ``x >= x_min`` with band width ``Delta > 0``:
 
 .. math::
 
-    a(x) = \\begin{cases}
-        1 & x \\le x_{min} \\\\
-        \\frac{1}{2}\\left(1 + \\cos\\left(\\pi \\frac{x - x_{min}}{\\Delta}\\right)\\right)
-            & x_{min} < x < x_{min} + \\Delta \\\\
-        0 & x \\ge x_{min} + \\Delta
-    \\end{cases}
+    a(x) = \begin{cases}
+        1 & x \le x_{min} \\
+        \frac{1}{2}\left(1 + \cos\left(\pi \frac{x - x_{min}}{\Delta}\right)\right)
+            & x_{min} < x < x_{min} + \Delta \\
+        0 & x \ge x_{min} + \Delta
+    \end{cases}
 
 and its mirror image for ``x <= x_max`` (1 at and beyond ``x_max``, 0 below
 ``x_max - Delta``). The raised cosine is C^1 at both ends of the band and

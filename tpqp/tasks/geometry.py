@@ -58,15 +58,15 @@ def angle_between(
     e: NDArray[np.float64],
     E: NDArray[np.float64] | None = None,
 ) -> tuple[float, NDArray[np.float64]]:
-    """Angle between two unit vectors and its Jacobian.
+    r"""Angle between two unit vectors and its Jacobian.
 
     ``theta = |rho(u, e)|`` with ``u x e = n sin(theta)``, ``u . e =
     cos(theta)``. With ``udot = U ydot`` and ``edot = E ydot``:
 
     .. math::
 
-        \\dot\\theta = -\\frac{\\dot u \\cdot e + u \\cdot \\dot e}{\\sin\\theta}
-                     = -(t_u^T U + t_e^T E)\\, \\dot y
+        \dot\theta = -\frac{\dot u \cdot e + u \cdot \dot e}{\sin\theta}
+                     = -(t_u^T U + t_e^T E)\, \dot y
 
     with ``t_u = (e - cos(theta) u) / sin(theta)`` (unit, orthogonal to ``u``
     towards ``e``) and ``t_e`` symmetric. ``theta`` is not differentiable at 0

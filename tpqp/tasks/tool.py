@@ -17,9 +17,9 @@ __all__ = ["ToolPositionTask", "ToolOrientationTask"]
 
 
 class ToolPositionTask(EqualityTask):
-    """Tool-frame position: ``x = p_t`` [m] (world), ``x0 = goal`` [E, action-defining].
+    r"""Tool-frame position: ``x = p_t`` [m] (world), ``x0 = goal`` [E, action-defining].
 
-    .. math:: \\dot x = J_v \\dot y
+    .. math:: \dot x = J_v \dot y
 
     where ``J_v`` holds the linear rows of the frame Jacobian: the velocity
     of the tool origin relative to the world, world axes.
@@ -54,14 +54,14 @@ class ToolPositionTask(EqualityTask):
 
 
 class ToolOrientationTask(EqualityTask):
-    """Tool-frame orientation: rotation-vector error to a goal [E, action-defining].
+    r"""Tool-frame orientation: rotation-vector error to a goal [E, action-defining].
 
     ``x = rho = log(wRt wRg^T)``, the rotation vector (world axes) that takes
     the goal frame ``<g>`` onto the tool frame ``<t>``; the goal is
     ``x0 = 0`` and the reference rate ``-gain rho``. Its exact derivative
     (rotation vectors: ``docs/maths/tasks.md``) is
 
-    .. math:: \\dot\\rho = [n n^T + N(\\theta)]\\, \\omega_t = L(\\rho) J_\\omega \\dot y
+    .. math:: \dot\rho = [n n^T + N(\theta)]\, \omega_t = L(\rho) J_\omega \dot y
 
     With ``exact_jacobian=False`` the task uses ``J = J_omega`` instead (the
     usual orientation task: ``omega = -gain rho`` turns about the fixed
