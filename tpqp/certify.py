@@ -188,8 +188,9 @@ _ACCEPTED = ("Solved", "AlmostSolved")
 
 @dataclass(frozen=True)
 class Certificate:
-    r"""Result of :func:`certify`: per level, how far ``ydot`` is from the
-    lexicographic optimum.
+    r"""Result of :func:`certify`: per level, how far ``ydot`` is from the optimum.
+
+    The optimum is the lexicographic one of the stack.
 
     Attributes:
         ok: every soft gap is in ``[-tol, tol]``, every hard violation is at
@@ -331,8 +332,12 @@ class _Rows:
         self.count = int(keep.sum())
 
     def row_violation(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        r"""Per row, :math:`\max(J y - u, 0) + \max(l - J y, 0)` (infinite bounds give 0),
-        scaled."""
+        r"""Scaled violation of each row.
+
+        Returns:
+            Per row, :math:`\max(J y - u, 0) + \max(l - J y, 0)` (infinite bounds give 0),
+            scaled.
+        """
         Jy = self.J @ y
         return np.maximum(Jy - self.upper, 0.0) + np.maximum(self.lower - Jy, 0.0)
 

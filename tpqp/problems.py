@@ -397,7 +397,7 @@ def fuzz_case(kind: str, n: int, seed: int) -> FuzzCase:
 
 
 def _unit_rows(rng: np.random.Generator, m: int, n: int) -> np.ndarray:
-    """m random directions of R^n with norms in [0.5, 2]."""
+    """Random directions: ``m`` rows of R^n with norms in [0.5, 2]."""
     J = rng.standard_normal((m, n))
     J /= np.linalg.norm(J, axis=1, keepdims=True)
     return J * rng.uniform(0.5, 2.0, (m, 1))

@@ -246,8 +246,12 @@ class DAQPHierarchical(Backend):
 
     @staticmethod
     def _parallel_rows(stack: _Stack) -> list[tuple[int, int]]:
-        """Pairs ``(i, j)`` (stacked order, ``i`` in a higher DAQP level than ``j``) of
-        parallel rows where row ``i`` is an equality row."""
+        """Parallel row pairs whose higher row is an equality row.
+
+        Returns:
+            Pairs ``(i, j)`` in stacked order, ``i`` in a higher DAQP level than ``j``, of
+            parallel rows where row ``i`` is an equality row.
+        """
         level = stack.level
         eq = stack.lo == stack.hi
         if stack.A.shape[0] < 2 or not eq[level < level.max()].any():

@@ -215,11 +215,15 @@ def build_level_qp(
 
     Args:
         level: index of the level in the hierarchy.
-        y: current point, shape (n,); Z: free subspace, shape (n, r).
+        y: current point, shape (n,).
+        Z: free subspace, shape (n, r).
         held: the held rows of the higher levels.
-        Aw, bw: the (activation-weighted) equality rows in ``z``,
-            ``A_w = W_E J_E Z``, ``b_w = W_E (l_E - J_E y)``, shapes (m_E, r), (m_E,).
-        Ji, li, ui: the inequality rows and their bounds, shapes (m_I, n), (m_I,).
+        Aw: the (activation-weighted) equality rows in ``z``, ``A_w = W_E J_E Z``,
+            shape (m_E, r).
+        bw: their right-hand side, ``b_w = W_E (l_E - J_E y)``, shape (m_E,).
+        Ji: the inequality rows, shape (m_I, n).
+        li: their lower bounds, shape (m_I,).
+        ui: their upper bounds, shape (m_I,).
         wi: slack weights (activations) of the inequality rows, or None (1).
         row_tol: rows of ``G Z`` with a norm at or below this are dropped.
         regularization: ``epsilon``, the weight of ``||z||^2``.
@@ -873,8 +877,10 @@ class HierarchicalQP(Backend):
         return self._polish_qp
 
     def _run(self, state: _Cascade, solver: str, qp: LevelQP, slot: Any) -> QPResult:
-        """One QP solver call, timed and counted; unpolished, an answer worse than ``x0``
-        is refused."""
+        """One QP solver call, timed and counted.
+
+        Unpolished, an answer worse than ``x0`` is refused.
+        """
         if solver not in self._qp:  # its first use imports it: set-up, not the solve's time
             ready = time.perf_counter()
             self._qp_solver(solver)

@@ -54,7 +54,9 @@ def unit_task(
     """Run one unit on a worker: BLAS pinned to one thread, then the lockstep run.
 
     Args:
-        scenario, seed, wanted: see :func:`tpqp.bench.runner.run_unit`.
+        scenario: scenario name, as in :func:`tpqp.bench.runner.run_unit`.
+        seed: the unit's seed, as in ``run_unit``.
+        wanted: ``(label, profile label, backend, options)`` per run, as in ``run_unit``.
         settings: its keyword arguments (profile, steps, sample_every, warmup).
         backends: every backend of the campaign (their BLAS pools are pinned).
 
@@ -203,8 +205,11 @@ def run_units(
         settings: keyword arguments of ``run_unit``.
         out: output directory; results files and traces are written here.
         existing: rows by key, updated in place as units finish.
-        environment, threads: the driver's records for ``results.json``.
-        workers, scheduler, timeout: see :func:`connect`.
+        environment: the driver's environment record for ``results.json``.
+        threads: the driver's thread-pool record for ``results.json``.
+        workers: worker processes of a local cluster, see :func:`connect`.
+        scheduler: address of a running scheduler, see :func:`connect`.
+        timeout: seconds to wait for the scheduler and a first worker, see :func:`connect`.
         progress: ``progress(units done, units, label)`` per finished unit.
         backends: the campaign's backends (pinned on the workers).
         client: an existing Dask client to use instead of :func:`connect`.

@@ -510,7 +510,7 @@ def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma: no cover
-    """iCAT's spectral map of ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
+    """Spectral map of iCAT: ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
     cut = _DAMPED_ZERO if damped else tol
     high = max(reg_threshold, cut)
     for i in range(count):

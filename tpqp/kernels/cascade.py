@@ -226,7 +226,8 @@ def run_cascade(
 
     Args:
         J: every level's rows stacked, shape (M, n), C-contiguous.
-        lo_all, hi_all: bounds, shape (M,) (``-inf``/``+inf`` allowed).
+        lo_all: lower bounds, shape (M,) (``-inf`` allowed).
+        hi_all: upper bounds, shape (M,) (``+inf`` allowed).
         act_all: activations, shape (M,).
         offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, shape (L + 1,).
         hard: whether each level is hard, shape (L,).

@@ -50,8 +50,9 @@ def _check_band(band: ArrayLike) -> NDArray[np.float64]:
 
 
 def greater_than_activation(x: ArrayLike, minimum: ArrayLike, band: ArrayLike) -> NDArray:
-    """Activation of the objective ``x >= minimum``: 1 at ``x <= minimum``, 0 at
-    ``x >= minimum + band``.
+    """Activation of the objective ``x >= minimum``.
+
+    It is 1 at ``x <= minimum`` and 0 at ``x >= minimum + band``.
 
     Args:
         x: task value, shape (m,) (or broadcastable).
@@ -69,8 +70,17 @@ def greater_than_activation(x: ArrayLike, minimum: ArrayLike, band: ArrayLike) -
 
 
 def less_than_activation(x: ArrayLike, maximum: ArrayLike, band: ArrayLike) -> NDArray:
-    """Activation of the objective ``x <= maximum``: 1 at ``x >= maximum``, 0 at
-    ``x <= maximum - band``.
+    """Activation of the objective ``x <= maximum``.
+
+    It is 1 at ``x >= maximum`` and 0 at ``x <= maximum - band``.
+
+    Args:
+        x: task value, shape (m,) (or broadcastable).
+        maximum: threshold ``x_max``, same units as ``x``.
+        band: band width ``Delta > 0``, same units.
+
+    Returns:
+        Activation in [0, 1], shape of the broadcast.
 
     Raises:
         TaskError: ``band <= 0`` or not finite.

@@ -179,11 +179,11 @@ class CameraCenteringTask(PointingTask):
 
 
 class VehicleAlignmentTask(PointingTask):
-    """Vehicle alignment: the vehicle x axis towards the target, ``angle <= maximum``
-    [I, optional].
+    """Vehicle alignment: the vehicle x axis towards the target [I, optional].
 
-    Horizontal by default: the angle between the horizontal projections of
-    the vehicle's x axis and of the direction to the target.
+    The objective is ``angle <= maximum``, horizontal by default: the angle
+    between the horizontal projections of the vehicle's x axis and of the
+    direction to the target.
 
     Args:
         target: target point, world [m], shape (3,).
