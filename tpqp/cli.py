@@ -172,6 +172,14 @@ def _median_time(solver: Solver, levels, repeat: int) -> float:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """Run ``tpqp demo``: solve a random hierarchy with the backends and print the results.
+
+    Prints, per backend, the status, the median solve time and each level's
+    residual and bound violation.
+
+    Returns:
+        The exit code: 1 if a backend failed and ``--strict`` is set, else 0.
+    """
     levels = demo_hierarchy(args.seed)
     backends = _check_backends(args.backend) if args.backend else available_backends()
     names = [lv.name for lv in levels]
@@ -198,6 +206,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    """Run ``tpqp list``: the installed and missing backends, scenarios and profiles.
+
+    Returns:
+        The exit code, 0.
+    """
     from .profiles import PROFILES
 
     print("installed backends:")
@@ -374,6 +387,14 @@ def _parse_sweep(items: Sequence[str] | None, backends: Sequence[str],
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    """Run ``tpqp bench``: the benchmark campaign and its report.
+
+    With ``--scaling``, the scaling study instead. The rows already in
+    ``--out`` are kept unless ``--rerun``.
+
+    Returns:
+        The exit code: 0, or 130 when interrupted (finished runs are kept).
+    """
     import time
 
     setup = _bench_setup(args)
@@ -484,6 +505,15 @@ def _scaling(args: argparse.Namespace, backends: list[str], seeds: list[int]) ->
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run ``tpqp simulate``: one scenario with each backend, and its metrics table.
+
+    Returns:
+        The exit code, 0.
+
+    Raises:
+        UsageError: an unknown backend or scenario, a bad ``--option``, an output
+            file of an unsupported format, or ``--plot`` without matplotlib.
+    """
     backends = _check_backends(args.backend or ["icat", "hqp-daqp"])
     _check_scenarios([args.scenario])
     options = _parse_options(args.option, backends)
@@ -570,6 +600,11 @@ def _plot_runs(path: str, comparison) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """Run ``tpqp report``: write ``report.md`` for a ``tpqp bench`` output directory.
+
+    Returns:
+        The exit code, 0.
+    """
     from .bench.report import write_report
 
     print(f"report: {write_report(args.directory)}")
@@ -584,6 +619,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``tpqp`` argument parser.
+
+    Its subcommands are ``bench`` (the default), ``simulate``, ``report``,
+    ``demo`` and ``list``.
+
+    Returns:
+        The parser; each subcommand sets ``func``, the function that runs it.
+    """
     from .profiles import PROFILES
 
     parser = _Parser(
@@ -831,6 +874,14 @@ def _seed(text: str) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tpqp`` command; ``bench`` is the default subcommand.
+
+    Args:
+        argv: the arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit code: the subcommand's, or 2 after printing a tpqp error.
+    """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version")):

@@ -163,6 +163,13 @@ class DAQPHierarchical(Backend):
     defaults = {"profile": "default", "raw_violations": False, "fallback": "auto", "rtol": 1e-12}
 
     def check_options(self) -> None:
+        """Validate the options, set up DAQP's settings and build the fallback backend.
+
+        Raises:
+            ProblemError: a bad option value, or a ``fallback`` that is not another
+                backend's name (nor None).
+            BackendNotFound: the ``fallback`` backend is unknown or not installed.
+        """
         self.profile = self.profile_option()
         self.raw = self.flag("raw_violations")
         self.rtol = self.number("rtol")
@@ -274,6 +281,15 @@ class DAQPHierarchical(Backend):
         return model.solve()
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy with one call to DAQP's hierarchical solver.
+
+        Returns:
+            The solution. DAQP's failure, a non-finite answer, a violated hard
+            level, or rows parallel to a higher equality row (where DAQP's
+            hierarchy is unreliable: ``INACCURATE``) give a status other than
+            ``SOLVED`` with the native status; with a fallback backend, those
+            stacks are solved by it instead.
+        """
         stack = self._stack(levels)
         A, lo, hi, breaks, order = stack.A, stack.lo, stack.hi, stack.breaks, stack.order
         parallel = self._parallel_rows(stack)

@@ -331,6 +331,12 @@ class HierarchicalQP(Backend):
     }
 
     def check_options(self) -> None:
+        """Validate the options and choose the tolerances that follow from them.
+
+        Raises:
+            ProblemError: a bad option value, or an unknown QP solver name.
+            BackendNotFound: a named QP solver is not installed.
+        """
         self.profile = self.profile_option()
         self.regularization = self.number("regularization")
         self.rtol = self.number("rtol")
@@ -421,6 +427,16 @@ class HierarchicalQP(Backend):
     # --- the cascade --------------------------------------------------------
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy level by level, one QP per level.
+
+        Every QP of the solve shares one deadline, the profile's ``time_limit``.
+        With ``transitions="continuous"`` the strict cascade is run inside the
+        continuous-transition pass; it runs compiled when :attr:`compiled` is set.
+
+        Returns:
+            The solution; on a failure, its status, the level that failed and the
+            QP solver's native status.
+        """
         # continuous task transitions (tpqp/backends/transitions.py) wrap the strict cascade
         inner = getattr(self, "_strict_pass", False)  # set by transitions.solve_continuous
         if not inner:  # one deadline per solve, shared by every QP of every cascade pass

@@ -88,6 +88,11 @@ class ICAT(AnalyticCascade):
     }
 
     def check_options(self) -> None:
+        """Validate the iCAT options (regularization form and numbers, kernel, hard tolerance).
+
+        Raises:
+            ProblemError: a bad option value; the message names the option.
+        """
         self.form = self.choice("reg_form", ("damped", "additive"))
         self.reg_threshold = self.number("reg_threshold", strict=True)
         self.reg_max = self.number("reg_max")

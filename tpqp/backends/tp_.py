@@ -212,6 +212,15 @@ class AnalyticCascade(Backend):
         return self._cascade_numpy(J, xdot, act, offsets, n, prefix)
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy with the analytic cascade.
+
+        A stack with hard levels goes through the hard-level plan; otherwise the
+        cascade runs compiled (``kernel="numba"``) or in numpy.
+
+        Returns:
+            The solution with each level's rank; status ``FAILED`` (with the
+            reason) when the cascade refuses the rows or LAPACK does not converge.
+        """
         for level in levels:
             if level.hard:
                 return self._solve_hard(levels, n)
@@ -486,6 +495,11 @@ class TaskPriority(AnalyticCascade):
     }
 
     def check_options(self) -> None:
+        """Validate the TP options: pseudo-inverse form, tolerances, damping, kernel.
+
+        Raises:
+            ProblemError: a bad option value; the message names the option.
+        """
         self.form = self.choice("pinv", ("exact", "dls", "svd"))
         self.rtol = self.number("rtol")
         self.damping = self.number("damping")

@@ -121,6 +121,14 @@ class WeightedQP(Backend):
     }
 
     def check_options(self) -> None:
+        """Validate the options and set up the QP solver.
+
+        With OSQP, its infeasibility tests are set to the profile's tolerance.
+
+        Raises:
+            ProblemError: a bad option value; the message names the option.
+            BackendNotFound: the QP solver is not installed.
+        """
         self.profile = self.profile_option()
         self.ratio = self.number("weight_ratio", minimum=1.0, strict=True)
         self.regularization = self.number("regularization", strict=True)
@@ -243,6 +251,14 @@ class WeightedQP(Backend):
         )  # fmt: skip
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy as one weighted QP (in closed form without constraint rows).
+
+        Returns:
+            The solution; the QP solver's status and native status when it fails,
+            and ``NON_FINITE``, ``INACCURATE`` or ``INFEASIBLE`` when its "solved"
+            answer fails the check: the hard rows hold, and the objective is not
+            above that of ``ydot = 0`` where that point is feasible.
+        """
         deadline = time.perf_counter() + self.profile.time_limit  # the whole solve's
         qp = self.problem(levels, n)
         H, f, C, lo, hi = qp.H, qp.f, qp.C, qp.lower, qp.upper

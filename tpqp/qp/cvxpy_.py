@@ -48,6 +48,11 @@ class CvxpyAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP through CVXPY with Clarabel (arguments as in :meth:`Adapter.solve`).
+
+        Returns:
+            The result; CVXPY's status as the native status when not optimal.
+        """
         cp = self._cp
         begin = time.perf_counter()
         late = self.out_of_time(time_limit)

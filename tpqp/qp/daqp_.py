@@ -34,6 +34,11 @@ class DAQPAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP with one ``daqp.solve`` call (arguments as in :meth:`Adapter.solve`).
+
+        Returns:
+            The result; DAQP's exit flag as the native status when it is not 1.
+        """
         H, f, C = np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(C)
         hi, lo = np.ascontiguousarray(hi), np.ascontiguousarray(lo)
         start = time.perf_counter()

@@ -59,6 +59,12 @@ class HighsAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP with HiGHS, a new model per call (arguments as in :meth:`Adapter.solve`).
+
+        Returns:
+            The result; HiGHS's model status as the native status when not optimal,
+            ``FAILED`` when HiGHS rejects the model.
+        """
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         G = np.vstack([C[upper], -C[lower]])
         h = np.concatenate([hi[upper], -lo[lower]])

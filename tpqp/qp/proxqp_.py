@@ -91,6 +91,14 @@ class ProxQPAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP with ProxQP (arguments as in :meth:`Adapter.solve`).
+
+        The dense QP object of ``slot`` is updated when the sizes match, and the
+        iterations run in chunks until the time limit.
+
+        Returns:
+            The result; ``TIME_LIMIT`` when the time ran out before convergence.
+        """
         n, m = H.shape[0], C.shape[0]
         lo_b, hi_b = np.maximum(lo, -BIG), np.minimum(hi, BIG)
         args = (C, lo_b, hi_b) if m else (None, None, None)

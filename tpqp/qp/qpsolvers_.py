@@ -55,6 +55,12 @@ class QpsolversAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP with ``qpsolvers.solve_problem`` (arguments as in :meth:`Adapter.solve`).
+
+        Returns:
+            The result; when no solution is found, the solver's own status where
+            qpsolvers reports it.
+        """
         late = self.out_of_time(time_limit)
         if late is not None:
             return late

@@ -40,6 +40,11 @@ class QuadprogAdapter(Adapter):
         slot: Any,
         time_limit: float,
     ) -> QPResult:
+        """Solve the QP with ``quadprog.solve_qp`` (arguments as in :meth:`Adapter.solve`).
+
+        Returns:
+            The result; quadprog's error message as the native status on a failure.
+        """
         upper, lower = np.isfinite(hi), np.isfinite(lo)
         if upper.any() or lower.any():
             A = np.vstack([-C[upper], C[lower]]).T.copy()

@@ -173,6 +173,10 @@ class VehicleLagPlant(Plant):
         self.reset(None, 0)
 
     def reset(self, robot: Any, seed: int = 0) -> None:
+        """Restart at rest: zero vehicle and joint velocities, the current's walk at 0.
+
+        Random draws restart from ``seed``.
+        """
         self.rng = np.random.default_rng(seed)
         self.velocity = np.zeros(6)  # water-relative vehicle velocity, vehicle axes
         self.walk = np.zeros(3)
@@ -184,6 +188,16 @@ class VehicleLagPlant(Plant):
         return self.current + self.walk
 
     def vehicle(self, robot: Any, command: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Advance the lagged vehicle one step under ``command`` (shape (6,), ``[v_b; w_b]``).
+
+        The water-relative velocity follows the command through the first-order lag,
+        its change clipped to the acceleration limits; the current's random walk
+        then advances one step.
+
+        Returns:
+            The measured vehicle velocity over ground during the step (the
+            water-relative velocity plus the current in vehicle axes), shape (6,).
+        """
         step = (np.asarray(command, dtype=float) - self.velocity) * -np.expm1(-dt / self.tau)
         limit = self.acceleration * dt
         self.velocity = self.velocity + np.clip(step, -limit, limit)
@@ -196,6 +210,11 @@ class VehicleLagPlant(Plant):
         return measured
 
     def arm(self, command: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Advance the joint-velocity lag one step under ``command`` (exact if ``arm_tau`` is 0).
+
+        Returns:
+            The applied joint velocities, shape (l,).
+        """
         command = np.asarray(command, dtype=float)
         if self.joint_velocity is None:
             self.joint_velocity = np.zeros(command.shape[0])
@@ -207,6 +226,7 @@ class VehicleLagPlant(Plant):
         return self.joint_velocity.copy()
 
     def describe(self) -> dict[str, Any]:
+        """The plant's name and parameters (for records and reports)."""
         return {
             "plant": self.name,
             "tau": self.tau.tolist(),
