@@ -163,6 +163,13 @@ class DAQPHierarchical(Backend):
     defaults = {"profile": "default", "raw_violations": False, "fallback": "auto", "rtol": 1e-12}
 
     def check_options(self) -> None:
+        """Validate the options, set up DAQP's settings and build the fallback backend.
+
+        Raises:
+            ProblemError: a bad option value, or a ``fallback`` that is not another
+                backend's name (nor None).
+            BackendNotFound: the ``fallback`` backend is unknown or not installed.
+        """
         self.profile = self.profile_option()
         self.raw = self.flag("raw_violations")
         self.rtol = self.number("rtol")
@@ -246,8 +253,12 @@ class DAQPHierarchical(Backend):
 
     @staticmethod
     def _parallel_rows(stack: _Stack) -> list[tuple[int, int]]:
-        """Pairs ``(i, j)`` (stacked order, ``i`` in a higher DAQP level than ``j``) of
-        parallel rows where row ``i`` is an equality row."""
+        """Parallel row pairs whose higher row is an equality row.
+
+        Returns:
+            Pairs ``(i, j)`` in stacked order, ``i`` in a higher DAQP level than ``j``, of
+            parallel rows where row ``i`` is an equality row.
+        """
         level = stack.level
         eq = stack.lo == stack.hi
         if stack.A.shape[0] < 2 or not eq[level < level.max()].any():
@@ -270,6 +281,15 @@ class DAQPHierarchical(Backend):
         return model.solve()
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy with one call to DAQP's hierarchical solver.
+
+        Returns:
+            The solution. DAQP's failure, a non-finite answer, a violated hard
+            level, or rows parallel to a higher equality row (where DAQP's
+            hierarchy is unreliable: ``INACCURATE``) give a status other than
+            ``SOLVED`` with the native status; with a fallback backend, those
+            stacks are solved by it instead.
+        """
         stack = self._stack(levels)
         A, lo, hi, breaks, order = stack.A, stack.lo, stack.hi, stack.breaks, stack.order
         parallel = self._parallel_rows(stack)

@@ -1,4 +1,4 @@
-"""``hqp-<solver>``: the cascade of hierarchical QPs.
+r"""``hqp-<solver>``: the cascade of hierarchical QPs.
 
 Level ``k`` minimizes the squared violation of its rows while every higher
 level is held at its optimal violation; after the last level the remaining
@@ -7,9 +7,9 @@ minimum-norm solution.
 
 .. math::
 
-    \\min_{\\dot y, w_k} \\tfrac12 \\|w_k\\|^2 + \\tfrac{\\epsilon}{2} \\|z\\|^2
-    \\;\\text{s.t.}\\; l_k \\le J_k \\dot y - w_k \\le u_k,\\;
-    l_i + w_i^{*-} \\le J_i \\dot y \\le u_i + w_i^{*+} \\;(i < k)
+    \min_{\dot y, w_k} \tfrac12 \|w_k\|^2 + \tfrac{\epsilon}{2} \|z\|^2
+    \;\text{s.t.}\; l_k \le J_k \dot y - w_k \le u_k,\;
+    l_i + w_i^{*-} \le J_i \dot y \le u_i + w_i^{*+} \;(i < k)
 
 **Formulation.** Higher *equality* rows are not stacked as equality
 constraints: fixed at their optimal values they are often linearly
@@ -204,22 +204,26 @@ def build_level_qp(
     row_tol: float,
     regularization: float,
 ) -> LevelQP:
-    """One level's QP in ``x = [z; w_I]``, ``ydot = y + Z z``.
+    r"""One level's QP in ``x = [z; w_I]``, ``ydot = y + Z z``.
 
     .. math::
 
-        \\min \\tfrac12 \\|A_w z - b_w\\|^2 + \\tfrac{\\epsilon}{2}\\|z\\|^2
-        + \\tfrac12 \\|W_I w_I\\|^2 \\;\\text{s.t.}\\;
-        lo_h - G y \\le G Z z \\le hi_h - G y,\\;
-        l_I - J_I y \\le J_I Z z - w_I \\le u_I - J_I y
+        \min \tfrac12 \|A_w z - b_w\|^2 + \tfrac{\epsilon}{2}\|z\|^2
+        + \tfrac12 \|W_I w_I\|^2 \;\text{s.t.}\;
+        lo_h - G y \le G Z z \le hi_h - G y,\;
+        l_I - J_I y \le J_I Z z - w_I \le u_I - J_I y
 
     Args:
         level: index of the level in the hierarchy.
-        y: current point, shape (n,); Z: free subspace, shape (n, r).
+        y: current point, shape (n,).
+        Z: free subspace, shape (n, r).
         held: the held rows of the higher levels.
-        Aw, bw: the (activation-weighted) equality rows in ``z``,
-            ``A_w = W_E J_E Z``, ``b_w = W_E (l_E - J_E y)``, shapes (m_E, r), (m_E,).
-        Ji, li, ui: the inequality rows and their bounds, shapes (m_I, n), (m_I,).
+        Aw: the (activation-weighted) equality rows in ``z``, ``A_w = W_E J_E Z``,
+            shape (m_E, r).
+        bw: their right-hand side, ``b_w = W_E (l_E - J_E y)``, shape (m_E,).
+        Ji: the inequality rows, shape (m_I, n).
+        li: their lower bounds, shape (m_I,).
+        ui: their upper bounds, shape (m_I,).
         wi: slack weights (activations) of the inequality rows, or None (1).
         row_tol: rows of ``G Z`` with a norm at or below this are dropped.
         regularization: ``epsilon``, the weight of ``||z||^2``.
@@ -327,6 +331,12 @@ class HierarchicalQP(Backend):
     }
 
     def check_options(self) -> None:
+        """Validate the options and choose the tolerances that follow from them.
+
+        Raises:
+            ProblemError: a bad option value, or an unknown QP solver name.
+            BackendNotFound: a named QP solver is not installed.
+        """
         self.profile = self.profile_option()
         self.regularization = self.number("regularization")
         self.rtol = self.number("rtol")
@@ -417,6 +427,16 @@ class HierarchicalQP(Backend):
     # --- the cascade --------------------------------------------------------
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
+        """Solve the hierarchy level by level, one QP per level.
+
+        Every QP of the solve shares one deadline, the profile's ``time_limit``.
+        With ``transitions="continuous"`` the strict cascade is run inside the
+        continuous-transition pass; it runs compiled when :attr:`compiled` is set.
+
+        Returns:
+            The solution; on a failure, its status, the level that failed and the
+            QP solver's native status.
+        """
         # continuous task transitions (tpqp/backends/transitions.py) wrap the strict cascade
         inner = getattr(self, "_strict_pass", False)  # set by transitions.solve_continuous
         if not inner:  # one deadline per solve, shared by every QP of every cascade pass
@@ -873,8 +893,10 @@ class HierarchicalQP(Backend):
         return self._polish_qp
 
     def _run(self, state: _Cascade, solver: str, qp: LevelQP, slot: Any) -> QPResult:
-        """One QP solver call, timed and counted; unpolished, an answer worse than ``x0``
-        is refused."""
+        """One QP solver call, timed and counted.
+
+        Unpolished, an answer worse than ``x0`` is refused.
+        """
         if solver not in self._qp:  # its first use imports it: set-up, not the solve's time
             ready = time.perf_counter()
             self._qp_solver(solver)

@@ -1,4 +1,4 @@
-"""Plant models: what the robot does with the velocity a backend commands.
+r"""Plant models: what the robot does with the velocity a backend commands.
 
 A control step ``k`` (period ``dt``) sends the command ``ydot_cmd = [qdot_cmd;
 v_cmd]`` (``v = [v_b; w_b]``, the vehicle twist in vehicle axes) to the
@@ -17,15 +17,15 @@ relative to the water with time constant ``tau_i`` and an acceleration
 
 .. math::
 
-    \\dot v_i = \\mathrm{clip}\\big((v_{cmd,i} - v_i) / \\tau_i,\\, -a_i,\\, a_i\\big),
+    \dot v_i = \mathrm{clip}\big((v_{cmd,i} - v_i) / \tau_i,\, -a_i,\, a_i\big),
 
 discretized exactly for a command held over the step (zero-order hold),
 then limited:
 
 .. math::
 
-    v_{i,k+1} = v_{i,k} + \\mathrm{clip}\\big((v_{cmd,i} - v_{i,k})(1 - e^{-dt/\\tau_i}),
-    \\, -a_i dt,\\, a_i dt\\big)
+    v_{i,k+1} = v_{i,k} + \mathrm{clip}\big((v_{cmd,i} - v_{i,k})(1 - e^{-dt/\tau_i}),
+    \, -a_i dt,\, a_i dt\big)
 
 (without the limit, ``v_k = v_cmd (1 - e^{-k dt / tau})`` from rest for a
 constant command: the sampled step response). The vehicle moves during step
@@ -37,8 +37,8 @@ stationary standard deviation ``s`` per axis, exact in discrete time,
 
 .. math::
 
-    w_{k+1} = \\phi w_k + s \\sqrt{1 - \\phi^2}\\, n_k,\\quad \\phi = e^{-dt/T},
-    \\quad n_k \\sim N(0, I_3), \\quad w_0 = 0.
+    w_{k+1} = \phi w_k + s \sqrt{1 - \phi^2}\, n_k,\quad \phi = e^{-dt/T},
+    \quad n_k \sim N(0, I_3), \quad w_0 = 0.
 
 It adds ``wRb^T c_k`` to the vehicle's linear velocity over ground (vehicle
 axes): what a Doppler velocity log measures, the *measured* vehicle velocity
@@ -173,6 +173,10 @@ class VehicleLagPlant(Plant):
         self.reset(None, 0)
 
     def reset(self, robot: Any, seed: int = 0) -> None:
+        """Restart at rest: zero vehicle and joint velocities, the current's walk at 0.
+
+        Random draws restart from ``seed``.
+        """
         self.rng = np.random.default_rng(seed)
         self.velocity = np.zeros(6)  # water-relative vehicle velocity, vehicle axes
         self.walk = np.zeros(3)
@@ -184,6 +188,16 @@ class VehicleLagPlant(Plant):
         return self.current + self.walk
 
     def vehicle(self, robot: Any, command: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Advance the lagged vehicle one step under ``command`` (shape (6,), ``[v_b; w_b]``).
+
+        The water-relative velocity follows the command through the first-order lag,
+        its change clipped to the acceleration limits; the current's random walk
+        then advances one step.
+
+        Returns:
+            The measured vehicle velocity over ground during the step (the
+            water-relative velocity plus the current in vehicle axes), shape (6,).
+        """
         step = (np.asarray(command, dtype=float) - self.velocity) * -np.expm1(-dt / self.tau)
         limit = self.acceleration * dt
         self.velocity = self.velocity + np.clip(step, -limit, limit)
@@ -196,6 +210,11 @@ class VehicleLagPlant(Plant):
         return measured
 
     def arm(self, command: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Advance the joint-velocity lag one step under ``command`` (exact if ``arm_tau`` is 0).
+
+        Returns:
+            The applied joint velocities, shape (l,).
+        """
         command = np.asarray(command, dtype=float)
         if self.joint_velocity is None:
             self.joint_velocity = np.zeros(command.shape[0])
@@ -207,6 +226,7 @@ class VehicleLagPlant(Plant):
         return self.joint_velocity.copy()
 
     def describe(self) -> dict[str, Any]:
+        """The plant's name and parameters (for records and reports)."""
         return {
             "plant": self.name,
             "tau": self.tau.tolist(),

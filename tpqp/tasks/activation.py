@@ -1,15 +1,15 @@
-"""Activation functions of inequality objectives.
+r"""Activation functions of inequality objectives.
 
 Inequality activation, for ``x >= x_min`` with band width ``Delta > 0``:
 
 .. math::
 
-    a(x) = \\begin{cases}
-        1 & x \\le x_{min} \\\\
-        \\frac{1}{2}\\left(1 + \\cos\\left(\\pi \\frac{x - x_{min}}{\\Delta}\\right)\\right)
-            & x_{min} < x < x_{min} + \\Delta \\\\
-        0 & x \\ge x_{min} + \\Delta
-    \\end{cases}
+    a(x) = \begin{cases}
+        1 & x \le x_{min} \\
+        \frac{1}{2}\left(1 + \cos\left(\pi \frac{x - x_{min}}{\Delta}\right)\right)
+            & x_{min} < x < x_{min} + \Delta \\
+        0 & x \ge x_{min} + \Delta
+    \end{cases}
 
 and its mirror image for ``x <= x_max`` (1 at and beyond ``x_max``, 0 below
 ``x_max - Delta``). The raised cosine is C^1 at both ends of the band and
@@ -50,8 +50,9 @@ def _check_band(band: ArrayLike) -> NDArray[np.float64]:
 
 
 def greater_than_activation(x: ArrayLike, minimum: ArrayLike, band: ArrayLike) -> NDArray:
-    """Activation of the objective ``x >= minimum``: 1 at ``x <= minimum``, 0 at
-    ``x >= minimum + band``.
+    """Activation of the objective ``x >= minimum``.
+
+    It is 1 at ``x <= minimum`` and 0 at ``x >= minimum + band``.
 
     Args:
         x: task value, shape (m,) (or broadcastable).
@@ -69,8 +70,17 @@ def greater_than_activation(x: ArrayLike, minimum: ArrayLike, band: ArrayLike) -
 
 
 def less_than_activation(x: ArrayLike, maximum: ArrayLike, band: ArrayLike) -> NDArray:
-    """Activation of the objective ``x <= maximum``: 1 at ``x >= maximum``, 0 at
-    ``x <= maximum - band``.
+    """Activation of the objective ``x <= maximum``.
+
+    It is 1 at ``x >= maximum`` and 0 at ``x <= maximum - band``.
+
+    Args:
+        x: task value, shape (m,) (or broadcastable).
+        maximum: threshold ``x_max``, same units as ``x``.
+        band: band width ``Delta > 0``, same units.
+
+    Returns:
+        Activation in [0, 1], shape of the broadcast.
 
     Raises:
         TaskError: ``band <= 0`` or not finite.
