@@ -469,6 +469,7 @@ class HierarchicalQP(Backend):
         ]
         if self.compiled:
             self._compiled_kernel()
+            self._deadline = time.perf_counter() + self.profile.time_limit
             self._solve_compiled(levels, 2)
         else:
             polish = self._polish_function()
@@ -485,7 +486,12 @@ class HierarchicalQP(Backend):
 
     def _solve_compiled(self, levels: Sequence[Level], n: int) -> Solution:
         """The whole cascade in one compiled call; the Python path if it cannot certify."""
-        from ..kernels.cascade import CASCADE_FAILURES, CASCADE_HARD_VIOLATED, PATH_NAMES
+        from ..kernels.cascade import (
+            CASCADE_FAILURES,
+            CASCADE_HARD_VIOLATED,
+            CASCADE_TIME_LIMIT,
+            PATH_NAMES,
+        )
 
         run = self._compiled_kernel()
         count = len(levels)
@@ -506,7 +512,7 @@ class HierarchicalQP(Backend):
         y, status, failed, value, ranks, paths, calls, qp_time, polish = run(
             J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
             bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
-            float(self.profile.certify_tol),
+            float(self.profile.certify_tol), self._deadline - time.perf_counter(),
         )  # fmt: skip
         records = [
             {
@@ -520,7 +526,7 @@ class HierarchicalQP(Backend):
             for row in polish
         ]
         failed_at = None if failed < 0 else int(failed)
-        if status != 0 and status != CASCADE_HARD_VIOLATED:
+        if status != 0 and status not in (CASCADE_HARD_VIOLATED, CASCADE_TIME_LIMIT):
             # not certified by the compiled active set: the Python path decides
             solution = self._solve_python(levels, n)
             where = "minimum-norm step" if failed_at is None else f"level {failed_at}"
@@ -542,6 +548,24 @@ class HierarchicalQP(Backend):
             "polish": records,
         }
         rank_list: list[int | None] = [None if r < 0 else int(r) for r in ranks]
+        if status == CASCADE_TIME_LIMIT:  # no rerun can help: the solve's time is spent
+            where = "the minimum-norm step" if failed_at is None else f"level {failed_at}"
+            return Solution(
+                ydot=y,
+                backend=self.name,
+                status=Status.TIME_LIMIT,
+                options=dict(self.options),
+                ranks=[None if r < 0 else int(r) for r in ranks],
+                failed_level=failed_at,
+                solver="active-set",
+                native_status=(
+                    f"no time left ({self.profile.time_limit:g} s per solve, at {where})"
+                ),
+                partial=True,
+                qp_time=float(qp_time),
+                qp_calls=int(calls),
+                extras=extras,
+            )
         if status == CASCADE_HARD_VIOLATED:
             return Solution(
                 ydot=y,

@@ -69,14 +69,17 @@ CASCADE_HARD_VIOLATED = 1
 CASCADE_QP_FAILED = 2
 CASCADE_LEFT_HELD = 3
 CASCADE_NOT_FINITE = 4
+CASCADE_TIME_LIMIT = 5
 CASCADE_FAILURES = {
     CASCADE_HARD_VIOLATED: "hard level violated",
     CASCADE_QP_FAILED: "active-set QP not certified",
     CASCADE_LEFT_HELD: "answer leaves the held constraints",
     CASCADE_NOT_FINITE: "non-finite point",
+    CASCADE_TIME_LIMIT: "no time left for the QP",
 }
 
 # a monotonic clock callable from nopython code, for the time spent in QP solves
+# and the solve's deadline
 _CLOCK_ID = getattr(time, "CLOCK_MONOTONIC", -1)
 if _CLOCK_ID >= 0:
     _clock_gettime = types.ExternalFunction(
@@ -90,7 +93,8 @@ if _CLOCK_ID >= 0:
         _clock_gettime(_CLOCK_ID, ts.ctypes.data)  # type: ignore[call-overload]
         return float(ts[0]) + float(ts[1]) * 1e-9
 
-else:  # no clock_gettime (Windows): QP time is not measured inside the kernel
+else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, and
+    # the deadline stops a solve only when it starts with no time left
 
     @njit(cache=True)
     def _now() -> float:  # pragma: no cover - compiled
@@ -220,7 +224,7 @@ def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
 @njit(cache=True)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
-    hold_margin, act_tol, held_tol, certify_tol,
+    hold_margin, act_tol, held_tol, certify_tol, time_left,
 ):  # fmt: skip
     """Run the exact cascade on packed levels (see the module docstring).
 
@@ -239,6 +243,8 @@ def run_cascade(
         act_tol: rows this close to a bound start in the active set.
         held_tol: how far a QP answer may leave a held row.
         certify_tol: largest violation of a hard level that counts as feasible.
+        time_left: what is left of the solve's time limit [s]; a QP due after
+            it has run out is not started (:data:`CASCADE_TIME_LIMIT` at its level).
 
     Returns:
         ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
@@ -251,6 +257,7 @@ def run_cascade(
         for the minimum-norm step), polish code, iterations, final working-set
         size, and how far the answer is from the feasible start.
     """
+    t_end = _now() + time_left
     M, n = J.shape
     L = offsets.shape[0] - 1
     y = np.zeros(n)
@@ -399,6 +406,9 @@ def run_cascade(
             for i in range(mi):
                 x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
             t0 = _now()
+            if t0 >= t_end:
+                return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
+                        polish[:npolish])  # fmt: skip
             x, code, used, active = _solve_qp(
                 H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r
             )
@@ -480,6 +490,9 @@ def run_cascade(
             f = Z.T @ y
             x0 = np.zeros(r)
             t0 = _now()
+            if t0 >= t_end:
+                return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
+                        polish[:npolish])  # fmt: skip
             x, code, used, active = _solve_qp(H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r)
             qp_time += _now() - t0
             qp_calls += 1
