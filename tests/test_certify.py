@@ -686,7 +686,7 @@ def test_a_level_without_interior_is_solved_again_on_widened_rows():
     by round-off only, had no interior for clarabel ("insufficient progress"); the
     certificate solves it again with the rows widened to 1e-9 instead of failing
     the level. The answer is the exact cascade's (quadprog)."""
-    from test_levelqp import stack_of_tasks
+    from tpqp.problems import stack_of_tasks
 
     levels = stack_of_tasks()
     ydot = tpqp.solve(levels, "hqp-quadprog").ydot
