@@ -789,8 +789,8 @@ class HierarchicalQP(Backend):
         slot: Any = "minimum norm" if k is None else k
         result = self._run(state, solver, qp, slot)
         path = f"qp:{solver}"
+        finished = None  # an unconverged iterate the exact polish finished, before any retry
         if self.polish and result.x is not None and result.status in UNCONVERGED:
-            # an unconverged iterate: the exact polish may finish it, before any retry
             finished, _ = self._polished(state, k, qp, result.x, solver)
             if finished is not None:
                 result = QPResult(finished, Status.SOLVED, f"{result.native}, polished")
@@ -815,7 +815,7 @@ class HierarchicalQP(Backend):
             return None, path, self._failure(state, k, solver, result.status, result.native)
         x: np.ndarray | None
         x = result.x
-        if self.polish:
+        if self.polish and finished is None:  # a finished iterate is polished already
             x, reason = self._polished(state, k, qp, x, solver)
             if x is None and fallback is not None:
                 state.fallbacks.append((k, f"{solver}: {reason}"))
