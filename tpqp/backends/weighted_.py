@@ -123,8 +123,6 @@ class WeightedQP(Backend):
     def check_options(self) -> None:
         """Validate the options and set up the QP solver.
 
-        With OSQP, its infeasibility tests are set to the profile's tolerance.
-
         Raises:
             ProblemError: a bad option value; the message names the option.
             BackendNotFound: the QP solver is not installed.
@@ -136,13 +134,6 @@ class WeightedQP(Backend):
         self.by_activation = self.flag("weight_by_activation")
         native = self.flag("native")
         self.qp = QPSolver(str(self.options["solver"]), self.profile, native)
-        if self.qp.solver == "osqp":
-            # OSQP's infeasibility tests are absolute (1e-4 by default): a
-            # direction that only the low levels weigh (curvature 1e-5 in the
-            # scaled objective) looks flat to them, and OSQP called 284 of 400
-            # strictly convex QPs of uvms-reach "dual infeasible". At the
-            # profile's tolerance they hold only for a real certificate.
-            self.qp.settings.update(eps_prim_inf=self.profile.tol, eps_dual_inf=self.profile.tol)
 
     def weights(self, levels: Sequence[Level]) -> tuple[list[float | None], float]:
         """Per level its weight ``beta_k`` (None for a hard level), and ``epsilon``.

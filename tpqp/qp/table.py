@@ -254,8 +254,12 @@ SOLVERS: dict[str, SolverFacts] = {
                 # every tpqp QP is strictly convex: a dual infeasibility
                 # certificate is a numerical failure, and OSQP's default
                 # (1e-4) found one on level QPs whose curvature is the 1e-10
-                # regularization alone; this keeps it iterating instead
+                # regularization alone (and on weighted QPs, directions only
+                # the low levels weigh); this keeps it iterating instead
                 "eps_dual_inf": 1e-14,
+                # its primal test is absolute too (1e-4 by default): at the
+                # profile's tolerance it holds only for a real certificate
+                "eps_prim_inf": p.tol,
                 "max_iter": p.max_iter,
                 "polishing": True,
                 "time_limit": p.time_limit,
