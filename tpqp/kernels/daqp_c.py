@@ -48,7 +48,10 @@ Any other daqp version, a platform with other sizes, or a wheel whose
 ``daqp_default_settings`` does not write the defaults at those offsets leaves
 :data:`AVAILABLE` false with the reason in :data:`REASON`; :func:`solve_dense`
 then returns :data:`EXIT_UNAVAILABLE` without calling anything, and callers
-take their Python path.
+take their Python path. numba's cache does not follow the functions a cached
+function calls, so :func:`solve_dense` is cached only where DAQP is bound; a
+cached kernel that calls it must be called only when :data:`AVAILABLE` is
+true.
 
 **Infinite bounds.** DAQP's own default lower bound is ``-1e30``
 (``DAQP_INF``) and its sources compare bounds against ``+-DAQP_INF``; IEEE
@@ -291,23 +294,28 @@ def make_workspace(n, m):
     return problem, result, x, lam, sense
 
 
+# numba's cache does not follow the functions a cached function calls: the
+# functions that call DAQP are cached only where DAQP is bound, so a process
+# without it compiles the refusal instead of loading a call into DAQP
+_CACHE = AVAILABLE
+
 if AVAILABLE:
     _daqp_quadprog = types.ExternalFunction(
         "daqp_quadprog", types.void(types.voidptr, types.voidptr, types.voidptr)
     )
 
-    @njit(cache=True)
+    @njit(cache=_CACHE)
     def _call(problem, result, settings):  # pragma: no cover - compiled
         _daqp_quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
 
 else:
 
-    @njit(cache=True)
+    @njit(cache=_CACHE)
     def _call(problem, result, settings):  # pragma: no cover - compiled
         result.view(np.int32)[8] = EXIT_UNAVAILABLE
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``daqp_quadprog`` call.
 
