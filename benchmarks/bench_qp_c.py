@@ -1,0 +1,192 @@
+"""One level QP: DAQP's C API from compiled code against ``daqp.solve`` from Python.
+
+The QPs are the level QPs the cascade solves (recorded from ``hqp-daqp`` with
+``kernel="numpy"``: every call of its daqp adapter) on two problems, as in
+``benchmarks/bench_cascade.py``:
+
+- the 41-row hierarchy: 13 variables, a hard box and 6 levels of 2-7 mixed
+  rows (step 0 of ``tpqp.problems.DriftingStack(seed)``);
+- the 30-variable stack of tasks (``tpqp.problems.stack_of_tasks(seed)``).
+
+Methods, per QP, with the settings of the default profile (as ``hqp-daqp``):
+
+1. ``solve_dense (compiled)``: :func:`tpqp.kernels.daqp_c.solve_dense`
+   called in a compiled loop (workspace buffers reused);
+2. ``solve_dense + certify``: the same, then :func:`certify_kkt`;
+3. ``daqp.solve (Python)``: daqp's Cython wrapper called from Python on the
+   same arrays;
+4. ``DAQP internal``: the setup and solve time DAQP measures inside
+   ``daqp_quadprog`` (its own clock), the floor of any caller;
+5. ``solve_dense eps_prox=0``: method 1 without the proximal iterations
+   (exact on a positive definite ``H``; the level QPs have the Tikhonov
+   term), for comparison.
+
+Timing: CPU time (``time.process_time``) of ``--calls`` consecutive calls,
+divided by the number of calls; the methods interleaved in a random order at
+every repetition; medians per method over QPs and repetitions; ratios are of
+medians within this one process. ``per solve`` sums the medians of the QPs of
+one stack (the QP time of one cascade solve).
+
+Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+import tpqp  # noqa: E402
+from tpqp.kernels.daqp_c import (  # noqa: E402
+    AVAILABLE,
+    REASON,
+    SENSE_EQUALITY,
+    certify_kkt,
+    make_settings,
+    make_workspace,
+    solve_dense,
+)
+from tpqp.problems import DriftingStack, stack_of_tasks  # noqa: E402
+from tpqp.qp import daqp_ as daqp_adapter  # noqa: E402
+from tpqp.qp.table import solver_settings  # noqa: E402
+
+QP = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def record(levels: list[tpqp.Level]) -> list[QP]:
+    """The level QPs ``hqp-daqp`` (Python cascade) hands to daqp on ``levels``."""
+    seen: list[QP] = []
+    original = daqp_adapter.DAQPAdapter.solve
+
+    def spy(self, H, f, C, lo, hi, slot, time_limit):  # type: ignore[no-untyped-def]
+        arrays = (np.array(a, dtype=np.float64, order="C") for a in (H, f, C, lo, hi))
+        seen.append(tuple(arrays))  # type: ignore[arg-type]
+        return original(self, H, f, C, lo, hi, slot, time_limit)
+
+    daqp_adapter.DAQPAdapter.solve = spy  # type: ignore[method-assign]
+    try:
+        tpqp.Solver("hqp-daqp", kernel="numpy", on_failure="return").solve(levels)
+    finally:
+        daqp_adapter.DAQPAdapter.solve = original  # type: ignore[method-assign]
+    return seen
+
+
+@njit(cache=True)
+def _loop(H, f, C, lo, hi, settings, problem, result, x, lam, sense, calls, certify):
+    flag = 0
+    for _ in range(calls):
+        xs, ls, flag, _it = solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense)
+        if certify:
+            certify_kkt(H, f, C, lo, hi, xs, ls)
+    return flag
+
+
+def timing(stacks: int, repeat: int, calls: int) -> None:
+    import daqp
+
+    rng = np.random.default_rng(0)
+    kwargs = solver_settings("daqp", "default")
+    settings = make_settings(
+        kwargs["primal_tol"], kwargs["iter_limit"], kwargs["eps_prox"], kwargs["time_limit"]
+    )
+    work = make_workspace(128, 128)
+    problems = {
+        "41-row hierarchy (n=13)": [DriftingStack(s).levels(0) for s in range(stacks)],
+        "stack of tasks (n=30)": [stack_of_tasks(s) for s in range(stacks)],
+    }
+    plain = make_settings(kwargs["primal_tol"], kwargs["iter_limit"], 0.0, kwargs["time_limit"])
+    labels = [
+        "solve_dense (compiled)",
+        "solve_dense + certify",
+        "daqp.solve (Python)",
+        "DAQP internal",
+        "solve_dense eps_prox=0",
+    ]
+    for title, cases in problems.items():
+        per_qp: list[list[float]] = [[] for _ in labels]
+        per_solve: list[list[float]] = [[] for _ in labels]
+        shapes: list[tuple[int, int]] = []
+        certified = 0
+        certified_plain = 0
+        plain_flags: dict[int, int] = {}
+        total = 0
+        for levels in cases:
+            qps = record(levels)
+            stack_medians = np.zeros(len(labels))
+            for H, f, C, lo, hi in qps:
+                shapes.append(C.shape)
+                sense = np.where(lo == hi, SENSE_EQUALITY, 0).astype(np.intc)
+                xs, ls, flag, _ = solve_dense(H, f, C, lo, hi, settings, *work)
+                total += 1
+                certified += bool(certify_kkt(H, f, C, lo, hi, xs, ls)[0])
+                xs, ls, flag, _ = solve_dense(H, f, C, lo, hi, plain, *work)
+                plain_flags[flag] = plain_flags.get(flag, 0) + 1
+                certified_plain += flag == 1 and bool(certify_kkt(H, f, C, lo, hi, xs, ls)[0])
+
+                def compiled(certify: bool, s=settings, H=H, f=f, C=C, lo=lo, hi=hi) -> None:
+                    _loop(H, f, C, lo, hi, s, *work, calls, certify)
+
+                def python(H=H, f=f, C=C, lo=lo, hi=hi, sense=sense) -> None:
+                    for _ in range(calls):
+                        daqp.solve(H, f, C, hi, lo, sense, **kwargs)
+
+                compiled(False)
+                compiled(True)
+                compiled(False, plain)
+                python()  # warm
+                samples: list[list[float]] = [[] for _ in labels]
+                for _ in range(repeat):
+                    for i in rng.permutation([0, 1, 2, 4]):
+                        start = time.process_time()
+                        if i == 2:
+                            python()
+                        elif i == 4:
+                            compiled(False, plain)
+                        else:
+                            compiled(bool(i))
+                        samples[i].append((time.process_time() - start) / calls)
+                    info = daqp.solve(H, f, C, hi, lo, sense, **kwargs)[3]
+                    samples[3].append(info["setup_time"] + info["solve_time"])
+                for i in range(len(labels)):
+                    per_qp[i].extend(samples[i])
+                    stack_medians[i] += float(np.median(samples[i]))
+            for i in range(len(labels)):
+                per_solve[i].append(stack_medians[i])
+        ref = float(np.median(per_qp[2]))
+        m = [s[0] for s in shapes]
+        n = [s[1] for s in shapes]
+        print(
+            f"\n{title}: {len(cases)} stacks, {total} level QPs "
+            f"({min(n)}-{max(n)} variables, {min(m)}-{max(m)} rows), "
+            f"{repeat} repetitions x {calls} calls, CPU-time medians; "
+            f"certified by certify_kkt: {certified}/{total} "
+            f"(eps_prox=0: {certified_plain}/{total}, exit flags {plain_flags})"
+        )
+        print(f"  {'method':<24} {'per QP[us]':>10} {'/daqp.solve':>11} {'per solve[us]':>13}")
+        for i, label in enumerate(labels):
+            t = float(np.median(per_qp[i]))
+            s = float(np.median(per_solve[i]))
+            print(f"  {label:<24} {t * 1e6:>10.2f} {t / ref:>11.2f} {s * 1e6:>13.1f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stacks", type=int, default=10)
+    parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--calls", type=int, default=20)
+    args = parser.parse_args()
+    if not AVAILABLE:
+        raise SystemExit(f"DAQP's C API is not available: {REASON}")
+    timing(args.stacks, args.repeat, args.calls)
+
+
+if __name__ == "__main__":
+    main()
