@@ -328,3 +328,35 @@ def test_infinite_bounds_and_no_rows():
     assert np.allclose(x, [0.5, 0.5], rtol=0, atol=1e-14)
     assert np.allclose(lam, [-6.0, 7.0], rtol=0, atol=1e-12)
     assert daqp_c.certify_kkt(H, f, C, lo, hi, x, lam)[0]
+
+
+def test_arrays_daqp_cannot_read_are_refused():
+    H = np.eye(3)
+    f = np.ones(3)
+    C = np.ones((2, 3))
+    lo, hi = np.zeros(2), np.ones(2)
+    settings = daqp_c.make_settings(**PLAIN)
+    work = daqp_c.make_workspace(3, 2)
+    bad = daqp_c.EXIT_BAD_INPUT
+    assert daqp_c.solve_dense(H, f, C, lo, hi, settings, *work)[2] == 1
+    wide = np.ones((2, 6))[:, ::2]  # a strided view: DAQP would read the wrong entries
+    assert daqp_c.solve_dense(H, f, wide, lo, hi, settings, *work)[2] == bad
+    single = np.ones((2, 3), dtype=np.float32)
+    assert daqp_c.solve_dense(H, f, single, lo, hi, settings, *work)[2] == bad
+    assert daqp_c.solve_dense(H, f[:2], C, lo, hi, settings, *work)[2] == bad
+    assert daqp_c.solve_dense(H, f, C, lo, hi, settings[:10], *work)[2] == bad
+    small = daqp_c.make_workspace(2, 2)
+    assert daqp_c.solve_dense(H, f, C, lo, hi, settings, *small)[2] == bad
+    problem, result, x, lam, sense = work
+    wrong = sense.astype(np.int64)
+    assert daqp_c.solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, wrong)[2] == bad
+
+
+def test_set_time_limit_writes_the_time_limit():
+    settings = daqp_c.make_settings(**PLAIN)
+    daqp_c.set_time_limit(settings, 0.125)
+    assert settings[14] == 0.125
+    assert (
+        daqp_c.make_settings(time_limit=0.125).tobytes()
+        == daqp_c.make_settings(0.000001, 10000, -1e-6, 0.125).tobytes()
+    )

@@ -78,10 +78,12 @@ import struct
 
 import numpy as np
 from numba import njit, types
+from numba.extending import overload
 
 __all__ = [
     "AVAILABLE",
     "DAQP_EXITS",
+    "EXIT_BAD_INPUT",
     "EXIT_UNAVAILABLE",
     "REASON",
     "SENSE_EQUALITY",
@@ -90,6 +92,7 @@ __all__ = [
     "make_settings",
     "make_workspace",
     "profile_settings",
+    "set_time_limit",
     "solve_dense",
 ]
 
@@ -98,6 +101,10 @@ VERIFIED_VERSIONS = ("0.11.0",)
 
 #: ``exitflag`` of :func:`solve_dense` when DAQP's C API is not available
 EXIT_UNAVAILABLE = -100
+#: ``exitflag`` of :func:`solve_dense` for arrays DAQP cannot read as they are
+#: (not float64 / int32 / int64 where the struct says so, not C-contiguous,
+#: inconsistent shapes, buffers too small)
+EXIT_BAD_INPUT = -101
 
 #: daqp 0.11.0 exit flags (constants.h), with the one of this module
 DAQP_EXITS = {
@@ -115,6 +122,7 @@ DAQP_EXITS = {
     -7: "time limit",
     -8: "unsupported",
     EXIT_UNAVAILABLE: "DAQP's C API is not available",
+    EXIT_BAD_INPUT: "arrays DAQP cannot read (dtype, layout, shape)",
 }
 
 #: ``sense`` of an equality row (DAQP_ACTIVE + DAQP_IMMUTABLE, constants.h)
@@ -211,6 +219,33 @@ AVAILABLE, REASON = _bind()
 """Whether :func:`solve_dense` calls DAQP, and why not (empty when it does)."""
 
 
+def _typed(*arrays):  # pragma: no cover - replaced by the overload in compiled code
+    """Every argument is a float64 array (compiled: decided from the types)."""
+    return all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays)
+
+
+def _typed_int(problem, result, sense):  # pragma: no cover - as _typed
+    """The struct buffers are int64 arrays and ``sense`` an int32 array."""
+    return problem.dtype == np.int64 and result.dtype == np.int64 and sense.dtype == np.int32
+
+
+@overload(_typed)
+def _typed_impl(*arrays):
+    ok = all(isinstance(a, types.Array) and a.dtype == types.float64 for a in arrays)
+    return lambda *arrays: ok
+
+
+@overload(_typed_int)
+def _typed_int_impl(problem, result, sense):
+    ok = (
+        all(isinstance(a, types.Array) for a in (problem, result, sense))
+        and problem.dtype == types.int64
+        and result.dtype == types.int64
+        and sense.dtype == types.int32
+    )
+    return lambda problem, result, sense: ok
+
+
 @njit(cache=True)
 def make_settings(
     primal_tol=_DEFAULT_PRIMAL_TOL,
@@ -256,6 +291,12 @@ def make_settings(
     ints[32] = 0  # eq_reduction: automatic
     ints[33] = 1  # presolve (mixed-integer problems only)
     return buf
+
+
+@njit(cache=True)
+def set_time_limit(settings, seconds):
+    """Write ``time_limit`` [s] (0: none) into a ``DAQPSettings`` buffer, in place."""
+    settings[14] = seconds
 
 
 def profile_settings(profile: object = "default", time_limit: float | None = None) -> np.ndarray:
@@ -346,10 +387,33 @@ def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
     m = C.shape[0]
     xs = x[:n]
     ls = lam[:m]
+    if not (
+        _typed(H, f, C, lo, hi, settings, x, lam) and _typed_int(problem, result, sense)
+    ):  # decided at compile time: DAQP reads float64, int32 and int64 as laid out
+        return xs, ls, EXIT_BAD_INPUT, 0
     if H.shape[1] != n or f.shape[0] != n or lo.shape[0] != m or hi.shape[0] != m:
-        return xs, ls, -8, 0
-    if m > 0 and C.shape[1] != n:
-        return xs, ls, -8, 0
+        return xs, ls, EXIT_BAD_INPUT, 0
+    if (m > 0 and C.shape[1] != n) or x.shape[0] < n or lam.shape[0] < m or sense.shape[0] < m:
+        return xs, ls, EXIT_BAD_INPUT, 0
+    if problem.shape[0] * 8 < _PROBLEM_BYTES or result.shape[0] * 8 < _RESULT_BYTES:
+        return xs, ls, EXIT_BAD_INPUT, 0
+    if settings.shape[0] * 8 < _SETTINGS_BYTES:
+        return xs, ls, EXIT_BAD_INPUT, 0
+    contiguous = (
+        H.flags.c_contiguous
+        and C.flags.c_contiguous
+        and f.flags.c_contiguous
+        and lo.flags.c_contiguous
+        and hi.flags.c_contiguous
+        and settings.flags.c_contiguous
+        and x.flags.c_contiguous
+        and lam.flags.c_contiguous
+        and problem.flags.c_contiguous
+        and result.flags.c_contiguous
+        and sense.flags.c_contiguous
+    )
+    if not contiguous:
+        return xs, ls, EXIT_BAD_INPUT, 0
     for i in range(m):
         sense[i] = SENSE_EQUALITY if lo[i] == hi[i] else 0
         ls[i] = 0.0
