@@ -18,10 +18,18 @@ own source: ``quadprog/solve.QP.c`` (the ``qpgen2_`` comment: ``work`` of
 length ``2n + 2q + r(r+5)/2``, ``r = min(n, q)``; returns 0 solved, 1 no
 solution, 2 ``G`` not positive definite) and the ``cdef extern`` declaration
 of ``quadprog/quadprog.pyx``, in the sdist of quadprog 0.1.14 (the version
-this module was checked against, :data:`VERIFIED_VERSION`). With another
+this module was checked against, :data:`VERIFIED_VERSION`; those files are
+the same as in github.com/quadprog/quadprog at commit b1391f0). With another
 quadprog version, no quadprog, or a library that does not export ``qpgen2_``
 (Windows builds export only the module's init function), :data:`AVAILABLE` is
-False and :data:`REASON` says why; callers then use their Python path.
+False and :data:`REASON` says why; callers check it and use their Python path
+(:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE`).
+
+quadprog's limits are kept, not hidden: it needs ``H`` positive definite
+(status 2 otherwise: regularize first), and it reports "no solution"
+(status 1) on feasible QPs whose equality rows are linearly dependent
+(duplicated or parallel equality rows, more equality rows than variables):
+its dual step finds no direction in which to add a dependent equality.
 
 :func:`solve_dense` solves ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` as tpqp's
 quadprog adapter (:mod:`tpqp.qp.quadprog_`) does: a two-sided row becomes one
@@ -43,7 +51,7 @@ import importlib.util
 import numpy as np
 from numba import njit, types
 
-from ..exceptions import ProblemError, SolverFailed
+from ..exceptions import ProblemError
 
 __all__ = [
     "AVAILABLE",
@@ -52,12 +60,12 @@ __all__ = [
     "STATUS_NAMES",
     "STATUS_OTHER",
     "STATUS_SOLVED",
+    "STATUS_UNAVAILABLE",
     "VERIFIED_VERSION",
     "float_work_size",
     "int_work_size",
+    "make_workspace",
     "solve_dense",
-    "solve_dense_into",
-    "workspace",
 ]
 
 #: the quadprog release whose ``qpgen2_`` signature this module declares
@@ -67,10 +75,12 @@ VERIFIED_VERSION = "0.1.14"
 STATUS_SOLVED = 0
 STATUS_INFEASIBLE = 1
 STATUS_OTHER = 2
+STATUS_UNAVAILABLE = -100
 STATUS_NAMES = {
     STATUS_SOLVED: "solved",
     STATUS_INFEASIBLE: "constraints are inconsistent, no solution",
-    STATUS_OTHER: "matrix G is not positive definite, or non-finite data",
+    STATUS_OTHER: "matrix G is not positive definite (or non-finite data)",
+    STATUS_UNAVAILABLE: "quadprog's qpgen2_ is not available",
 }
 
 
@@ -144,150 +154,28 @@ def int_work_size(n: int, m: int) -> int:  # pragma: no cover - compiled
     return (q + n + 1) + 1 + 2 + q
 
 
-def workspace(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Buffers for :func:`solve_dense_into`, large enough for ``n`` variables, ``m`` rows.
-
-    Args:
-        n: largest number of variables, >= 0.
-        m: largest number of two-sided rows, >= 0.
+@njit(cache=True)
+def make_workspace(n, m):  # pragma: no cover - compiled
+    """The reusable buffers of :func:`solve_dense` for ``n`` variables and ``m`` rows.
 
     Returns:
-        ``(fwork, iwork)``: float64 and int32 arrays; reused by every call on a
-        QP of at most that size (a smaller QP uses their first entries).
+        ``(fwork, iwork, x, lam)``: the float64 and int32 work arrays
+        (:func:`float_work_size`, :func:`int_work_size`) and the primal and
+        dual outputs (float64, length ``n`` and ``m``, at least 1). Buffers
+        for larger sizes can be reused for smaller problems.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ProblemError(f"n: expected an int >= 0, got {n!r}")
-    if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0:
-        raise ProblemError(f"m: expected an int >= 0, got {m!r}")
-    n, m = int(n), int(m)
-    return (
-        np.zeros(float_work_size(n, m)),
-        np.zeros(int_work_size(n, m), dtype=np.int32),
-    )
+    fwork = np.zeros(float_work_size(n, m))
+    iwork = np.zeros(int_work_size(n, m), dtype=np.int32)
+    x = np.zeros(max(n, 1))
+    lam = np.zeros(max(m, 1))
+    return fwork, iwork, x, lam
 
 
 if AVAILABLE:
 
     @njit(cache=True)
-    def solve_dense_into(H, f, C, lo, hi, fwork, iwork):  # pragma: no cover - compiled
-        """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with quadprog, in given buffers.
-
-        Args:
-            H: Hessian, symmetric positive definite, shape (n, n) (read, not changed).
-            f: linear term, shape (n,).
-            C: constraint rows, shape (m, n).
-            lo: lower bounds, shape (m,); ``-inf`` for none.
-            hi: upper bounds, shape (m,); ``+inf`` for none.
-            fwork: float64 buffer of length >= ``float_work_size(n, m)``.
-            iwork: int32 buffer of length >= ``int_work_size(n, m)`` (both from
-                :func:`workspace`; a smaller buffer is replaced by a new one).
-
-        Returns:
-            ``(x, lam, status, iterations)``: the solution, shape (n,); the
-            multipliers of the rows, shape (m,), positive at an upper bound,
-            negative at a lower bound (``H x + f + C' lam = 0``); the status,
-            0 solved, 1 infeasible (quadprog's "constraints are
-            inconsistent", or a row with ``lo > hi``, ``lo = +inf`` or
-            ``hi = -inf``), 2 other (``H`` not positive definite, or a
-            non-finite entry in ``H``, ``f``, ``C`` or a NaN bound); the number
-            of constraints quadprog added to its active set plus one (its
-            ``iterations[0]``). ``x`` and ``lam`` are NaN unless solved.
-
-        Raises:
-            ProblemError: the shapes do not match.
-        """
-        n = H.shape[0]
-        m = C.shape[0]
-        if H.shape[1] != n:
-            raise ProblemError("H: expected a square matrix")
-        if f.shape[0] != n:
-            raise ProblemError("f: expected shape (n,), n = H.shape[0]")
-        if C.shape[1] != n and m > 0:
-            raise ProblemError("C: expected shape (m, n), n = H.shape[0]")
-        if lo.shape[0] != m or hi.shape[0] != m:
-            raise ProblemError("lo, hi: expected shape (m,), m = C.shape[0]")
-        x = np.full(n, np.nan)
-        lam = np.full(m, np.nan)
-
-        # bad data: no call
-        for i in range(n):
-            if not np.isfinite(f[i]):
-                return x, lam, STATUS_OTHER, 0
-            for j in range(n):
-                if not np.isfinite(H[i, j]):
-                    return x, lam, STATUS_OTHER, 0
-        for i in range(m):
-            if np.isnan(lo[i]) or np.isnan(hi[i]):
-                return x, lam, STATUS_OTHER, 0
-            for j in range(n):
-                if not np.isfinite(C[i, j]):
-                    return x, lam, STATUS_OTHER, 0
-        for i in range(m):
-            if lo[i] > hi[i] or lo[i] == np.inf or hi[i] == -np.inf:
-                return x, lam, STATUS_INFEASIBLE, 0
-
-        # the one-sided constraints: equalities, then upper sides, then lower sides
-        q = 0
-        meq = 0
-        for i in range(m):
-            if lo[i] == hi[i]:
-                meq += 1
-        for i in range(m):
-            if lo[i] != hi[i]:
-                if hi[i] < np.inf:
-                    q += 1
-                if lo[i] > -np.inf:
-                    q += 1
-        q += meq
-        if fwork.shape[0] < float_work_size(n, m) or iwork.shape[0] < int_work_size(n, m):
-            fwork = np.zeros(float_work_size(n, m))
-            iwork = np.zeros(int_work_size(n, m), dtype=np.int32)
-        r = min(n, q)
-        G = fwork[0 : n * n]
-        av = fwork[n * n : n * n + n]
-        xv = fwork[n * n + n : n * n + 2 * n]
-        obj = fwork[n * n + 2 * n : n * n + 2 * n + 1]
-        o = n * n + 2 * n + 1
-        lagr = fwork[o : o + q + 1]
-        o += q + 1
-        bv = fwork[o : o + q + 1]
-        o += q + 1
-        Cq = fwork[o : o + n * q + 1]
-        o += n * q + 1
-        work = fwork[o : o + 2 * n + 2 * q + (r * (r + 5)) // 2 + 1]
-        iact = iwork[0 : q + n + 1]
-        nact = iwork[q + n + 1 : q + n + 2]
-        it = iwork[q + n + 2 : q + n + 4]
-        rows = iwork[q + n + 4 : 2 * q + n + 4]
-
-        for j in range(n):  # column-major copy of H, as quadprog.solve_qp's order='F'
-            for i in range(n):
-                G[i + j * n] = H[i, j]
-            av[j] = -f[j]
-        k = 0
-        for i in range(m):
-            if lo[i] == hi[i]:
-                for j in range(n):
-                    Cq[k * n + j] = C[i, j]
-                bv[k] = lo[i]
-                rows[k] = i + 1
-                k += 1
-        for i in range(m):
-            if lo[i] != hi[i] and hi[i] < np.inf:
-                for j in range(n):
-                    Cq[k * n + j] = -C[i, j]
-                bv[k] = -hi[i]
-                rows[k] = -(i + 1)
-                k += 1
-        for i in range(m):
-            if lo[i] != hi[i] and lo[i] > -np.inf:
-                for j in range(n):
-                    Cq[k * n + j] = C[i, j]
-                bv[k] = lo[i]
-                rows[k] = i + 1
-                k += 1
-
-        code = _qpgen2(  # type: ignore[call-overload]
+    def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
+        return _qpgen2(  # type: ignore[call-overload]
             G.ctypes.data,
             av.ctypes.data,
             n,
@@ -304,48 +192,153 @@ if AVAILABLE:
             work.ctypes.data,
             0,
         )
-        iterations = int(it[0])
-        if code == 1:
-            return x, lam, STATUS_INFEASIBLE, iterations
-        if code != 0:
-            return x, lam, STATUS_OTHER, iterations
-        for j in range(n):
-            x[j] = xv[j]
-        for i in range(m):
-            lam[i] = 0.0
-        # quadprog: G x - a = sum_k u_k c_k, u_k >= 0 on inequalities; here
-        # H x + f + C' lam = 0, so a lower side (c_k = C_i) gives -u_k, an upper
-        # side (c_k = -C_i) gives +u_k
-        for k in range(q):
-            if rows[k] > 0:
-                lam[rows[k] - 1] -= lagr[k]
-            else:
-                lam[-rows[k] - 1] += lagr[k]
-        return x, lam, STATUS_SOLVED, iterations
+
+else:  # never linked against the missing symbol: callers check AVAILABLE first
 
     @njit(cache=True)
-    def solve_dense(H, f, C, lo, hi):  # pragma: no cover - compiled
-        """:func:`solve_dense_into` with buffers allocated for this call."""
-        n = H.shape[0]
-        m = C.shape[0]
-        return solve_dense_into(
-            H,
-            f,
-            C,
-            lo,
-            hi,
-            np.zeros(float_work_size(n, m)),
-            np.zeros(int_work_size(n, m), dtype=np.int32),
-        )
+    def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
+        return STATUS_UNAVAILABLE
 
-else:  # the same names, raising: callers check AVAILABLE first
 
-    @njit
-    def solve_dense_into(H, f, C, lo, hi, fwork, iwork):  # pragma: no cover - compiled
-        """Unavailable: :data:`REASON` says why."""
-        raise SolverFailed("quadprog from compiled code is unavailable: see quadprog_c.REASON")
+@njit(cache=True)
+def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam):  # pragma: no cover - compiled
+    """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``qpgen2_`` call.
 
-    @njit
-    def solve_dense(H, f, C, lo, hi):  # pragma: no cover - compiled
-        """Unavailable: :data:`REASON` says why."""
-        raise SolverFailed("quadprog from compiled code is unavailable: see quadprog_c.REASON")
+    Args:
+        H: Hessian, symmetric positive definite, shape (n, n) (read, not changed).
+        f: linear term, shape (n,).
+        C: constraint rows, shape (m, n).
+        lo: lower bounds, shape (m,); ``-inf`` for none.
+        hi: upper bounds, shape (m,); ``+inf`` for none; ``lo[i] == hi[i]``
+            (finite) makes row ``i`` one of quadprog's equality constraints.
+        fwork: float64 work array, length at least ``float_work_size(n, m)``.
+        iwork: int32 work array, length at least ``int_work_size(n, m)``.
+        x: primal output buffer, length at least ``n``.
+        lam: dual output buffer, length at least ``m``.
+        (The buffers of :func:`make_workspace`; all are overwritten.)
+
+    Returns:
+        ``(x, lam, status, iterations)``: views of length ``n`` and ``m`` of
+        the ``x`` and ``lam`` buffers (the solution; the multipliers of the
+        rows, positive at an upper bound, negative at a lower bound, so that
+        ``H x + f + C^T lam = 0``; NaN unless solved), the status
+        (:data:`STATUS_NAMES`: quadprog's own return value, 0 solved, 1 "no
+        solution", 2 ``G`` not positive definite; without a call, 1 for a
+        row with ``lo > hi``, ``lo = +inf`` or ``hi = -inf``, 2 for a
+        non-finite entry of ``H``, ``f``, ``C`` or a NaN bound, -100 when
+        :data:`AVAILABLE` is False) and quadprog's iteration count (the
+        number of constraints it added to its active set, plus one).
+
+    Raises:
+        ProblemError: the shapes do not match, or a buffer is too small.
+    """
+    n = H.shape[0]
+    m = C.shape[0]
+    if H.shape[1] != n:
+        raise ProblemError("H: expected a square matrix")
+    if f.shape[0] != n:
+        raise ProblemError("f: expected shape (n,), n = H.shape[0]")
+    if C.shape[1] != n and m > 0:
+        raise ProblemError("C: expected shape (m, n), n = H.shape[0]")
+    if lo.shape[0] != m or hi.shape[0] != m:
+        raise ProblemError("lo, hi: expected shape (m,), m = C.shape[0]")
+    if fwork.shape[0] < float_work_size(n, m) or iwork.shape[0] < int_work_size(n, m):
+        raise ProblemError("fwork, iwork: smaller than make_workspace(n, m) gives")
+    if x.shape[0] < n or lam.shape[0] < m:
+        raise ProblemError("x, lam: shorter than n and m")
+    xs = x[:n]
+    ls = lam[:m]
+    xs[:] = np.nan
+    ls[:] = np.nan
+
+    # bad data: no call
+    for i in range(n):
+        if not np.isfinite(f[i]):
+            return xs, ls, STATUS_OTHER, 0
+        for j in range(n):
+            if not np.isfinite(H[i, j]):
+                return xs, ls, STATUS_OTHER, 0
+    for i in range(m):
+        if np.isnan(lo[i]) or np.isnan(hi[i]):
+            return xs, ls, STATUS_OTHER, 0
+        for j in range(n):
+            if not np.isfinite(C[i, j]):
+                return xs, ls, STATUS_OTHER, 0
+    for i in range(m):
+        if lo[i] > hi[i] or lo[i] == np.inf or hi[i] == -np.inf:
+            return xs, ls, STATUS_INFEASIBLE, 0
+
+    # the one-sided constraints: equalities, then upper sides, then lower sides
+    meq = 0
+    q = 0
+    for i in range(m):
+        if lo[i] == hi[i]:
+            meq += 1
+        else:
+            if hi[i] < np.inf:
+                q += 1
+            if lo[i] > -np.inf:
+                q += 1
+    q += meq
+    r = min(n, q)
+    G = fwork[0 : n * n]
+    av = fwork[n * n : n * n + n]
+    xv = fwork[n * n + n : n * n + 2 * n]
+    obj = fwork[n * n + 2 * n : n * n + 2 * n + 1]
+    o = n * n + 2 * n + 1
+    lagr = fwork[o : o + q + 1]
+    o += q + 1
+    bv = fwork[o : o + q + 1]
+    o += q + 1
+    Cq = fwork[o : o + n * q + 1]
+    o += n * q + 1
+    work = fwork[o : o + 2 * n + 2 * q + (r * (r + 5)) // 2 + 1]
+    iact = iwork[0 : q + n + 1]
+    nact = iwork[q + n + 1 : q + n + 2]
+    it = iwork[q + n + 2 : q + n + 4]
+    rows = iwork[q + n + 4 : 2 * q + n + 4]  # +(i+1): C_i x >= b, -(i+1): -C_i x >= -hi_i
+
+    for j in range(n):  # column-major copy of H, as quadprog.solve_qp's order='F'
+        for i in range(n):
+            G[i + j * n] = H[i, j]
+        av[j] = -f[j]
+    k = 0
+    for i in range(m):
+        if lo[i] == hi[i]:
+            for j in range(n):
+                Cq[k * n + j] = C[i, j]
+            bv[k] = lo[i]
+            rows[k] = i + 1
+            k += 1
+    for i in range(m):
+        if lo[i] != hi[i] and hi[i] < np.inf:
+            for j in range(n):
+                Cq[k * n + j] = -C[i, j]
+            bv[k] = -hi[i]
+            rows[k] = -(i + 1)
+            k += 1
+    for i in range(m):
+        if lo[i] != hi[i] and lo[i] > -np.inf:
+            for j in range(n):
+                Cq[k * n + j] = C[i, j]
+            bv[k] = lo[i]
+            rows[k] = i + 1
+            k += 1
+
+    it[0] = 0
+    code = _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work)
+    iterations = int(it[0])
+    if code != STATUS_SOLVED:
+        return xs, ls, int(code), iterations
+    for j in range(n):
+        xs[j] = xv[j]
+    ls[:] = 0.0
+    # quadprog: G x - a = sum_k u_k c_k, u_k >= 0 on inequalities; here
+    # H x + f + C' lam = 0, so a lower side or equality (c_k = C_i) gives
+    # -u_k, an upper side (c_k = -C_i) gives +u_k
+    for k in range(q):
+        if rows[k] > 0:
+            ls[rows[k] - 1] -= lagr[k]
+        else:
+            ls[-rows[k] - 1] += lagr[k]
+    return xs, ls, STATUS_SOLVED, iterations
