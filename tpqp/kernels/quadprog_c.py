@@ -26,10 +26,15 @@ False and :data:`REASON` says why; callers check it and use their Python path
 (:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE`).
 
 quadprog's limits are kept, not hidden: it needs ``H`` positive definite
-(status 2 otherwise: regularize first), and it reports "no solution"
-(status 1) on feasible QPs whose equality rows are linearly dependent
-(duplicated or parallel equality rows, more equality rows than variables):
-its dual step finds no direction in which to add a dependent equality.
+(status 2 otherwise: regularize first), and it may report "no solution"
+(status 1) on a feasible QP whose rows tight at the optimum are linearly
+dependent (copies of rows, parallel rows, more tight rows than variables:
+the cascade's held rows often are). A copy of an active row is then violated
+by round-off (1e-17), quadprog tries to add it, and its dual step finds no
+direction. ``margin`` in :func:`solve_dense` moves the inequality sides out
+by a relative amount against that (measured on the level QPs of the Python
+cascade over 40 stacks: 0 reports 38 of 263 "no solution", 1e-12 15,
+1e-11 and 1e-10 none).
 
 :func:`solve_dense` solves ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` as tpqp's
 quadprog adapter (:mod:`tpqp.qp.quadprog_`) does: a two-sided row becomes one
@@ -201,7 +206,7 @@ else:  # never linked against the missing symbol: callers check AVAILABLE first
 
 
 @njit(cache=True)
-def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam):  # pragma: no cover - compiled
+def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam, margin=0.0):  # pragma: no cover - compiled
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``qpgen2_`` call.
 
     Args:
@@ -215,7 +220,13 @@ def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam):  # pragma: no cover - co
         iwork: int32 work array, length at least ``int_work_size(n, m)``.
         x: primal output buffer, length at least ``n``.
         lam: dual output buffer, length at least ``m``.
-        (The buffers of :func:`make_workspace`; all are overwritten.)
+            (The buffers of :func:`make_workspace`; all are overwritten.)
+        margin: every inequality side is moved out by ``margin (1 + |bound|)``
+            before the call (equality rows stay exact): then a copy of an
+            active row is not violated by round-off, which quadprog may
+            otherwise report as "no solution" (see the module docstring); the
+            answer may leave the original bounds by as much. 0: quadprog's
+            problem exactly.
 
     Returns:
         ``(x, lam, status, iterations)``: views of length ``n`` and ``m`` of
@@ -246,6 +257,8 @@ def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam):  # pragma: no cover - co
         raise ProblemError("fwork, iwork: smaller than make_workspace(n, m) gives")
     if x.shape[0] < n or lam.shape[0] < m:
         raise ProblemError("x, lam: shorter than n and m")
+    if not margin >= 0.0 or margin == np.inf:
+        raise ProblemError("margin: expected a finite number >= 0")
     xs = x[:n]
     ls = lam[:m]
     xs[:] = np.nan
@@ -314,14 +327,14 @@ def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam):  # pragma: no cover - co
         if lo[i] != hi[i] and hi[i] < np.inf:
             for j in range(n):
                 Cq[k * n + j] = -C[i, j]
-            bv[k] = -hi[i]
+            bv[k] = -(hi[i] + margin * (1.0 + abs(hi[i])))
             rows[k] = -(i + 1)
             k += 1
     for i in range(m):
         if lo[i] != hi[i] and lo[i] > -np.inf:
             for j in range(n):
                 Cq[k * n + j] = C[i, j]
-            bv[k] = lo[i]
+            bv[k] = lo[i] - margin * (1.0 + abs(lo[i]))
             rows[k] = i + 1
             k += 1
 
