@@ -385,6 +385,24 @@ def test_another_quadprog_version_is_refused(monkeypatch):
     assert not available and "not installed" in reason
 
 
+def test_an_unverified_version_returns_unavailable_in_a_fresh_process():
+    """The cached call into quadprog is not loaded where quadprog is refused."""
+    import subprocess
+    import sys
+
+    code = """
+import importlib.metadata, numpy as np
+real = importlib.metadata.version
+importlib.metadata.version = lambda name: "0.1.13" if name == "quadprog" else real(name)
+from tpqp.kernels import quadprog_c as qc
+ws = qc.make_workspace(2, 1)
+out = qc.solve_dense(np.eye(2), np.ones(2), np.ones((1, 2)), np.zeros(1), np.ones(1), *ws)
+print(qc.AVAILABLE, out[2], np.isnan(out[0]).all())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", str(qc.STATUS_UNAVAILABLE), "True"]
+
+
 def test_import_tpqp_does_not_import_this_module():
     import subprocess
     import sys

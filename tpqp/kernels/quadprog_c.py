@@ -23,7 +23,10 @@ the same as in github.com/quadprog/quadprog at commit b1391f0). With another
 quadprog version, no quadprog, or a library that does not export ``qpgen2_``
 (Windows builds export only the module's init function), :data:`AVAILABLE` is
 False and :data:`REASON` says why; callers check it and use their Python path
-(:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE`).
+(:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE` without a call).
+numba's cache does not follow the functions a cached function calls, so
+:func:`solve_dense` is cached only where ``qpgen2_`` is bound; a cached kernel
+that calls it must be called only when :data:`AVAILABLE` is true.
 
 quadprog's limits are kept, not hidden: it needs ``H`` positive definite
 (status 2 otherwise: regularize first), and it may report "no solution"
@@ -176,9 +179,14 @@ def make_workspace(n, m):  # pragma: no cover - compiled
     return fwork, iwork, x, lam
 
 
+# numba's cache does not follow the functions a cached function calls: the
+# functions that call qpgen2_ are cached only where it is bound, so a process
+# without it compiles the refusal instead of loading a call into quadprog
+_CACHE = AVAILABLE
+
 if AVAILABLE:
 
-    @njit(cache=True)
+    @njit(cache=_CACHE)
     def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
         return _qpgen2(  # type: ignore[call-overload]
             G.ctypes.data,
@@ -198,14 +206,14 @@ if AVAILABLE:
             0,
         )
 
-else:  # never linked against the missing symbol: callers check AVAILABLE first
+else:  # never linked against the missing symbol
 
-    @njit(cache=True)
+    @njit(cache=_CACHE)
     def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
         return STATUS_UNAVAILABLE
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam, margin=0.0):  # pragma: no cover - compiled
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``qpgen2_`` call.
 
