@@ -27,7 +27,20 @@ every repetition; medians per method over QPs and repetitions; ratios are of
 medians within this one process. ``per solve`` sums the medians of the QPs of
 one stack (the QP time of one cascade solve).
 
-Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N]
+``--quadprog``: the same for quadprog, on the level QPs ``hqp-quadprog``
+(``kernel="numpy"``) hands to its quadprog adapter:
+
+1. ``quadprog_c (compiled)``: :func:`tpqp.kernels.quadprog_c.solve_dense`
+   called in a compiled loop (workspace buffers reused);
+2. ``quadprog_c margin=1e-10``: the same with the inequality sides moved out
+   by ``1e-10 (1 + |bound|)`` (no false "no solution" on these QPs);
+3. ``solve_qp (Python)``: ``quadprog.solve_qp`` from Python on the one-sided
+   rows built once outside the timing (the floor of a Python caller);
+4. ``tpqp adapter``: tpqp's quadprog adapter (``tpqp/qp/quadprog_.py``), as
+   ``hqp-quadprog`` calls it (split rows, call, result object);
+5. ``daqp_c (compiled)``: method 1 of the daqp section on the same QPs.
+
+Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N] [--quadprog]
 """
 
 from __future__ import annotations
@@ -177,12 +190,152 @@ def timing(stacks: int, repeat: int, calls: int) -> None:
             print(f"  {label:<24} {t * 1e6:>10.2f} {t / ref:>11.2f} {s * 1e6:>13.1f}")
 
 
+def record_quadprog(levels: list[tpqp.Level]) -> list[QP]:
+    """The level QPs ``hqp-quadprog`` (Python cascade) hands to quadprog on ``levels``."""
+    from tpqp.qp import quadprog_ as quadprog_adapter
+
+    seen: list[QP] = []
+    original = quadprog_adapter.QuadprogAdapter.solve
+
+    def spy(self, H, f, C, lo, hi, slot, time_limit):
+        arrays = (np.array(a, dtype=np.float64, order="C") for a in (H, f, C, lo, hi))
+        seen.append(tuple(arrays))  # type: ignore[arg-type]
+        return original(self, H, f, C, lo, hi, slot, time_limit)
+
+    quadprog_adapter.QuadprogAdapter.solve = spy  # type: ignore[method-assign]
+    try:
+        tpqp.Solver("hqp-quadprog", kernel="numpy", on_failure="return").solve(levels)
+    finally:
+        quadprog_adapter.QuadprogAdapter.solve = original  # type: ignore[method-assign]
+    return seen
+
+
+def timing_quadprog(stacks: int, repeat: int, calls: int) -> None:
+    import quadprog
+
+    from tpqp.kernels import quadprog_c
+    from tpqp.profiles import get_profile
+    from tpqp.qp.quadprog_ import QuadprogAdapter
+    from tpqp.qp.table import SOLVERS
+
+    if not quadprog_c.AVAILABLE:
+        raise SystemExit(f"quadprog from compiled code is not available: {quadprog_c.REASON}")
+
+    @njit
+    def loop(H, f, C, lo, hi, fwork, iwork, x, lam, calls, margin):
+        status = 0
+        for _ in range(calls):
+            status = quadprog_c.solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam, margin)[2]
+        return status
+
+    adapter = QuadprogAdapter(SOLVERS["quadprog"], get_profile("default"))
+    rng = np.random.default_rng(0)
+    work = quadprog_c.make_workspace(128, 128)
+    kwargs = solver_settings("daqp", "default")
+    settings = make_settings(
+        kwargs["primal_tol"], kwargs["iter_limit"], kwargs["eps_prox"], kwargs["time_limit"]
+    )
+    daqp_work = make_workspace(128, 128)
+    problems = {
+        "41-row hierarchy (n=13)": [DriftingStack(s).levels(0) for s in range(stacks)],
+        "stack of tasks (n=30)": [stack_of_tasks(s) for s in range(stacks)],
+    }
+    labels = [
+        "quadprog_c (compiled)",
+        "quadprog_c margin=1e-10",
+        "solve_qp (Python)",
+        "tpqp adapter",
+        "daqp_c (compiled)",
+    ]
+    for title, cases in problems.items():
+        per_qp: list[list[float]] = [[] for _ in labels]
+        per_solve: list[list[float]] = [[] for _ in labels]
+        shapes: list[tuple[int, int]] = []
+        no_solution = [0, 0]
+        total = 0
+        for levels in cases:
+            qps = record_quadprog(levels)
+            stack_medians = np.zeros(len(labels))
+            for H, f, C, lo, hi in qps:
+                shapes.append(C.shape)
+                total += 1
+                eq = lo == hi
+                up, low = np.isfinite(hi) & ~eq, np.isfinite(lo) & ~eq
+                A = np.vstack([C[eq], -C[up], C[low]]).T.copy()
+                b = np.concatenate([lo[eq], -hi[up], lo[low]])
+                meq = int(eq.sum())
+                for k, margin in enumerate((0.0, 1e-10)):
+                    no_solution[k] += loop(H, f, C, lo, hi, *work, 1, margin) == 1  # type: ignore[call-arg]
+
+                def compiled(margin: float, H=H, f=f, C=C, lo=lo, hi=hi) -> None:
+                    loop(H, f, C, lo, hi, *work, calls, margin)  # type: ignore[call-arg]
+
+                def python(H=H, f=f, A=A, b=b, meq=meq) -> None:
+                    for _ in range(calls):
+                        try:
+                            if b.size:
+                                quadprog.solve_qp(H, -f, A, b, meq)
+                            else:
+                                quadprog.solve_qp(H, -f)
+                        except ValueError:
+                            pass
+
+                def through_adapter(H=H, f=f, C=C, lo=lo, hi=hi) -> None:
+                    for _ in range(calls):
+                        adapter.solve(H, f, C, lo, hi, None, np.inf)
+
+                def with_daqp(H=H, f=f, C=C, lo=lo, hi=hi) -> None:
+                    _loop(H, f, C, lo, hi, settings, *daqp_work, calls, False)  # type: ignore[call-arg]
+
+                runs = [
+                    lambda: compiled(0.0),
+                    lambda: compiled(1e-10),
+                    python,
+                    through_adapter,
+                    with_daqp,
+                ]
+                for run in runs:
+                    run()  # warm
+                samples: list[list[float]] = [[] for _ in labels]
+                for _ in range(repeat):
+                    for i in rng.permutation(len(runs)):
+                        start = time.process_time()
+                        runs[i]()
+                        samples[i].append((time.process_time() - start) / calls)
+                for i in range(len(labels)):
+                    per_qp[i].extend(samples[i])
+                    stack_medians[i] += float(np.median(samples[i]))
+            for i in range(len(labels)):
+                per_solve[i].append(stack_medians[i])
+        ref = float(np.median(per_qp[2]))
+        m = [s[0] for s in shapes]
+        n = [s[1] for s in shapes]
+        print(
+            f"\n{title}: {len(cases)} stacks, {total} level QPs "
+            f"({min(n)}-{max(n)} variables, {min(m)}-{max(m)} rows), "
+            f"{repeat} repetitions x {calls} calls, CPU-time medians; "
+            f"quadprog's 'no solution': {no_solution[0]}/{total} "
+            f"(margin=1e-10: {no_solution[1]}/{total})"
+        )
+        print(f"  {'method':<24} {'per QP[us]':>10} {'/solve_qp':>11} {'per solve[us]':>13}")
+        for i, label in enumerate(labels):
+            t = float(np.median(per_qp[i]))
+            s = float(np.median(per_solve[i]))
+            print(f"  {label:<24} {t * 1e6:>10.2f} {t / ref:>11.2f} {s * 1e6:>13.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stacks", type=int, default=10)
     parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--calls", type=int, default=20)
+    parser.add_argument(
+        "--quadprog", action="store_true", help="quadprog_c against quadprog.solve_qp instead"
+    )
     args = parser.parse_args()
+    if args.quadprog:
+        timing_quadprog(args.stacks, args.repeat, args.calls)
+        return
     if not AVAILABLE:
         raise SystemExit(f"DAQP's C API is not available: {REASON}")
     timing(args.stacks, args.repeat, args.calls)
