@@ -1,4 +1,4 @@
-r"""quadprog's Goldfarb-Idnani routine called from compiled code (numba, ``cache=True``).
+r"""quadprog's Goldfarb-Idnani routine called from compiled code (numba, cached).
 
 The quadprog extension module (``quadprog.cpython-*.so``) exports the C
 function it wraps, ``qpgen2_``, the dual active-set method of Goldfarb and
@@ -21,7 +21,7 @@ of ``quadprog/quadprog.pyx``, in the sdist of quadprog 0.1.14 (the version
 this module was checked against, :data:`VERIFIED_VERSION`; those files are
 the same as in github.com/quadprog/quadprog at commit b1391f0). With another
 quadprog version, no quadprog, or a library that does not export ``qpgen2_``
-(Windows builds export only the module's init function), :data:`AVAILABLE` is
+(a Windows DLL exports only the symbols marked for export), :data:`AVAILABLE` is
 False and :data:`REASON` says why; callers check it and use their Python path
 (:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE` without a call).
 numba's cache does not follow the functions a cached function calls, so
