@@ -213,6 +213,50 @@ def test_kinematics_are_cached_per_state(robot):
     assert robot.frame_jacobian("tool") is not J1
 
 
+def test_a_float_array_state_gives_the_kinematics_of_the_checked_path(robot):
+    """A float64 array takes the copy-at-once path; a list the checked conversion."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        quaternion = rng.normal(size=4)
+        quaternion *= (1.0 + rng.uniform(-5e-7, 5e-7)) / np.linalg.norm(quaternion)
+        c = np.concatenate((rng.uniform(-3, 3, 3), quaternion, rng.uniform(-1, 1, robot.n_arm)))
+        robot.set_configuration(c.tolist())
+        expected = (robot.configuration, robot.frame_pose("tool"), robot.frame_jacobian("tool"))
+        robot.set_configuration(c)
+        assert np.array_equal(robot.configuration, expected[0])
+        assert np.array_equal(robot.frame_pose("tool")[0], expected[1][0])
+        assert np.array_equal(robot.frame_pose("tool")[1], expected[1][1])
+        assert np.array_equal(robot.frame_jacobian("tool"), expected[2])
+        # renormalized as np.linalg.norm says, the caller's array untouched
+        assert np.linalg.norm(robot.configuration[3:7]) == pytest.approx(1.0, abs=1e-15)
+        assert np.array_equal(c[3:7], quaternion)
+    bad = c.copy()
+    bad[7] = np.nan
+    with pytest.raises(StateError, match=r"configuration\[7\] is nan"):
+        robot.set_configuration(bad)
+    huge = c.copy()
+    huge[7:9] = 1e308  # finite, but their sum overflows: a false alarm, then accepted
+    robot.set_configuration(huge)
+    assert robot.q[0] == 1e308
+
+
+def test_frame_poses_follow_the_state_by_name_and_index(robot):
+    """Placements are resolved once per frame and read again at every state."""
+    fid = robot.frame_id("tool")
+    for value in (0.1, 0.2):
+        robot.set_state(np.zeros(6), np.full(robot.n_arm, value))
+        placement = robot.data.oMf[fid]
+        for frame in ("tool", fid):
+            R, p = robot.frame_pose(frame)
+            assert np.array_equal(R, placement.rotation)
+            assert np.array_equal(p, placement.translation)
+            assert not R.flags.writeable and not p.flags.writeable
+            J_pin = pin.getFrameJacobian(robot.model, robot.data, fid, pin.LOCAL_WORLD_ALIGNED)
+            # ydot = [qdot; v_b; w_b], Pinocchio's v = [v_b; w_b; qdot]
+            expected = np.hstack((J_pin[:, 6:], J_pin[:, :6]))
+            assert np.array_equal(robot.frame_jacobian(frame), expected)
+
+
 def test_copy_is_independent(robot):
     robot.set_state(np.zeros(6), np.full(robot.n_arm, 0.3))
     other = robot.copy()

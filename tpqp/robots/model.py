@@ -22,6 +22,8 @@ fixed-base arm has ``ydot = qdot`` and nothing to swap.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +36,9 @@ __all__ = ["RobotModel"]
 Frame = str | int
 
 _QUATERNION_TOLERANCE = 1e-6
+_LOCAL_WORLD_ALIGNED = pin.LOCAL_WORLD_ALIGNED
+_FLOAT = np.dtype(np.float64)
+_sum = np.add.reduce
 
 
 class RobotModel:
@@ -81,6 +86,7 @@ class RobotModel:
         self.data = model.createData()
         self.name = name or model.name or "robot"
         self._frame_ids: dict[str, int] = {}
+        self._resolved: dict[Frame, int] = {}  # frame_id of the names and indices asked for
         for index, frame in enumerate(model.frames):
             self._frame_ids.setdefault(frame.name, index)
 
@@ -108,6 +114,7 @@ class RobotModel:
         self._base_nv = 6 if floating else 0
         self.n_arm = model.nv - self._base_nv
         self.n = model.nv
+        self._nq_shape = (model.nq,)
         if self.n_arm < 1 and not floating:
             raise ModelError(f"model {self.name!r} has no joints")
         self.joint_names = tuple(model.names[first_arm_joint:])
@@ -120,6 +127,7 @@ class RobotModel:
         self.frame_id(tool_frame)  # validates
 
         self._q = pin.neutral(model)
+        self._placements: dict[Frame, pin.SE3] = {}  # live references into data.oMf
         self._jacobians: dict[Frame, NDArray[np.float64]] = {}
         self._poses: dict[Frame, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self._update_kinematics()
@@ -169,13 +177,22 @@ class RobotModel:
         """
         pose = self._poses.get(frame)  # cached under the name or index given
         if pose is None:
-            placement = self.data.oMf[self.frame_id(frame)]
-            pose = (
-                readonly(np.array(placement.rotation)),
-                readonly(np.array(placement.translation)),
-            )
+            placement = self._placements.get(frame)
+            if placement is None:
+                placement = self._placement_reference(frame)
+            R = np.array(placement.rotation)  # copies: Pinocchio updates its storage in place
+            p = np.array(placement.translation)
+            R.flags.writeable = False
+            p.flags.writeable = False
+            pose = (R, p)
             self._poses[frame] = pose
         return pose
+
+    def _placement_reference(self, frame: Frame) -> pin.SE3:
+        """``data.oMf[frame]`` as a reference Pinocchio updates in place, resolved once."""
+        placement = self.data.oMf[self.frame_id(frame)]
+        self._placements[frame] = placement
+        return placement
 
     def frame_placement(self, frame: Frame) -> pin.SE3:
         """World placement of a frame as a ``pin.SE3`` (a copy)."""
@@ -194,8 +211,12 @@ class RobotModel:
         """
         J = self._jacobians.get(frame)  # cached under the name or index given
         if J is None:
-            fid = self.frame_id(frame)
-            J = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
+            fid = self._resolved.get(frame) if type(frame) is int or type(frame) is str else None
+            if fid is None:
+                fid = self.frame_id(frame)
+                if type(frame) is int or type(frame) is str:
+                    self._resolved[frame] = fid
+            J = pin.getFrameJacobian(self.model, self.data, fid, _LOCAL_WORLD_ALIGNED)
             if self._columns is not None:
                 J = J.take(self._columns, axis=1)
             J.flags.writeable = False  # a new array either way
@@ -226,15 +247,17 @@ class RobotModel:
             StateError: wrong shape, a non-finite entry, or a quaternion that
                 is not of unit norm.
         """
-        q = self._vector(configuration, self.model.nq, "configuration")
+        q = self._configuration_vector(configuration)
         if self._floating:
-            norm = float(np.linalg.norm(q[3:7]))
+            quaternion = q[3:7]
+            norm = math.sqrt(float(quaternion.dot(quaternion)))  # np.linalg.norm's own formula
             if abs(norm - 1.0) > _QUATERNION_TOLERANCE:
                 raise StateError(
                     f"{self.name}: configuration[3:7] is the vehicle quaternion (x, y, z, w) "
                     f"and must have unit norm; got norm {norm!r}"
                 )
-            q[3:7] /= norm
+            if norm != 1.0:  # x / 1.0 is x: nothing to renormalize
+                q[3:7] /= norm
         self._q = q
         self._on_configuration()
         self._update_kinematics()
@@ -287,12 +310,30 @@ class RobotModel:
         other.__dict__.update(self.__dict__)
         other.data = self.model.createData()
         other._q = self._q.copy()
+        other._placements = {}
         other._jacobians = {}
         other._poses = {}
         other._update_kinematics()
         return other
 
     # --- internals ---------------------------------------------------------------
+
+    def _configuration_vector(self, configuration: ArrayLike) -> NDArray[np.float64]:
+        """A new float64 copy of a configuration, checked as :meth:`_vector` checks it.
+
+        A float64 ndarray of shape (nq,) with finite entries (one sum tells:
+        NaN and infinities propagate through it) is copied at once; anything
+        else, or a sum that overflows, goes through :meth:`_vector`, which
+        names the bad entry.
+        """
+        if (
+            type(configuration) is np.ndarray
+            and configuration.dtype == _FLOAT
+            and configuration.shape == self._nq_shape
+            and math.isfinite(float(_sum(configuration)))
+        ):
+            return configuration.copy()
+        return self._vector(configuration, self.model.nq, "configuration")
 
     def _vector(self, value: ArrayLike, size: int, field: str) -> NDArray[np.float64]:
         try:
