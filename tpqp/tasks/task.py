@@ -78,6 +78,8 @@ class Category(enum.Enum):
 
 
 _Vector = NDArray[np.float64]
+#: up to this many rows, the rows' fields are computed in Python floats (fewer numpy calls)
+_SCALAR_ROWS = 8
 _Objective = tuple[_Vector, _Vector, _Vector, _Vector]
 
 
@@ -254,7 +256,8 @@ class Task(abc.ABC):
         """
         if not 0.0 <= transition <= 1.0:
             raise TaskError(f"{self._label()}: transition activation {transition!r} not in [0, 1]")
-        self._ensure_bound(robot)
+        if robot.model is not self._bound_model:
+            self.bind(robot)
         x, J = self._evaluate(robot)
         xdot, activation, lower, upper = self._objective(x)
         if transition != 1.0:
@@ -410,6 +413,7 @@ class InequalityTask(Task):
             self._mode = "both"
         else:
             self._mode = "mixed"
+        self._row_constants = (minimum.tolist(), maximum.tolist(), band.tolist())
         self._no_lower = np.full(m, -np.inf)
         self._no_upper = np.full(m, np.inf)
         self._no_lower.flags.writeable = False
@@ -440,8 +444,13 @@ class InequalityTask(Task):
             self._check_rows(x.shape[0])
 
     def _objective(self, x: _Vector) -> _Objective:
-        if self._m == 1:
-            return self._objective_scalar(float(x[0]))
+        if self._m is not None and self._m <= _SCALAR_ROWS and x.shape == (self._m,):
+            rows = np.array(self._scalar_rows(x.tolist()))  # one array, four row views
+            return rows[0], rows[1], rows[2], rows[3]
+        return self._vector_rows(x)
+
+    def _vector_rows(self, x: _Vector) -> _Objective:
+        """:meth:`_objective` in numpy arrays, for any number of rows."""
         gain = self.gain
         if self._mode == "min":
             activation = _raised_cosine((x - self._minimum_finite) / self.band)
@@ -478,27 +487,41 @@ class InequalityTask(Task):
                 upper = np.where(self._has_max, upper, np.inf)
         return xdot, activation, lower, upper
 
-    def _objective_scalar(self, x: float) -> _Objective:
-        """Same as the vector path for one row, in Python floats (faster)."""
-        gain, band = self.gain, float(self.band[0])
-        x_min, x_max = float(self.minimum[0]), float(self.maximum[0])
-        if self._mode == "mixed" or self._mode == "both":
-            below = x <= 0.5 * (x_min + x_max)
-        else:
-            below = self._mode == "min"
-        if below:
-            s = min(max((x - x_min) / band, 0.0), 1.0)
-            x_star = x_min + band
-        else:
-            s = min(max((x_max - x) / band, 0.0), 1.0)
-            x_star = x_max - band
-        a = 0.5 + 0.5 * math.cos(math.pi * s)
-        xdot = gain * (x_star - x) if a > 0.0 else 0.0
-        xdot = max(-self.max_rate, min(self.max_rate, xdot))  # the norm of one row
-        lower = min(gain * (x_min - x), self.max_rate) if x_min > -math.inf else -math.inf
-        upper = max(gain * (x_max - x), -self.max_rate) if x_max < math.inf else math.inf
-        rows = np.array(((xdot,), (a,), (lower,), (upper,)))  # one array, four row views
-        return rows[0], rows[1], rows[2], rows[3]
+    def _scalar_rows(self, x: list[float]) -> tuple[list[float], ...]:
+        """:meth:`_vector_rows` row by row in Python floats (fewer numpy calls: few rows).
+
+        The same operations on the same numbers as the vector path, but for
+        the cosine (``math.cos``, not ``np.cos``: they may differ in the last
+        bit) and for one row, whose saturated rate is clamped to
+        ``[-max_rate, max_rate]`` (the norm of one row).
+        """
+        gain, max_rate = self.gain, self.max_rate
+        rates, activations, lowers, uppers = [], [], [], []
+        for value, x_min, x_max, band in zip(x, *self._row_constants, strict=True):
+            has_min, has_max = x_min > -math.inf, x_max < math.inf
+            if has_min and has_max:
+                below = value <= 0.5 * (x_min + x_max)
+            else:
+                below = has_min
+            if below:
+                s = min(max((value - x_min) / band, 0.0), 1.0)
+                x_star = x_min + band
+            else:
+                s = min(max((x_max - value) / band, 0.0), 1.0)
+                x_star = x_max - band
+            a = 0.5 + 0.5 * math.cos(math.pi * s)
+            rates.append(gain * (x_star - value) if a > 0.0 else 0.0)
+            activations.append(a)
+            lowers.append(min(gain * (x_min - value), max_rate) if has_min else -math.inf)
+            uppers.append(max(gain * (x_max - value), -max_rate) if has_max else math.inf)
+        if len(rates) == 1:
+            rates[0] = max(-max_rate, min(max_rate, rates[0]))  # the norm of one row
+        elif max_rate < math.inf:
+            norm = math.hypot(*rates)
+            if norm > max_rate:
+                scale = max_rate / norm
+                rates = [rate * scale for rate in rates]
+        return rates, activations, lowers, uppers
 
 
 class VelocityTask(Task):
