@@ -14,6 +14,7 @@ pin = pytest.importorskip("pinocchio")
 import tpqp  # noqa: E402
 from tpqp import tasks  # noqa: E402
 from tpqp.robots import FixedBaseArm, ModelError, load_uvms  # noqa: E402
+from tpqp.sim import ScenarioNotFound, make_scenario, scenario_names  # noqa: E402
 from tpqp.tasks import Category, Kind, TaskError  # noqa: E402
 
 FLOOR_Z = -40.0  # [m] flat seafloor
@@ -543,3 +544,191 @@ def test_tasks_read_any_object_of_the_robot_protocol():
     assert np.array_equal(levels[0].activation[:2], [0.0, 0.0])
     assert np.array_equal(levels[1].J, np.eye(3))  # d(tool origin)/dq of this robot
     assert np.allclose(levels[1].xdot, 2.0 * (goal - robot.q))
+
+
+# --- the build's layout fast path -------------------------------------------------------
+
+
+def _full_build(stack, robot, t):
+    """The build through the full path: the layout forgotten first."""
+    stack._layout = None
+    return stack.build(robot, t)
+
+
+def _assert_same_levels(levels, reference):
+    assert len(levels) == len(reference)
+    for level, ref in zip(levels, reference, strict=True):
+        for field in ("J", "xdot", "activation", "lower", "upper"):
+            np.testing.assert_array_equal(getattr(level, field), getattr(ref, field))
+            assert not getattr(level, field).flags.writeable
+        assert (level.hard, level.name, level.m, level.n) == (ref.hard, ref.name, ref.m, ref.n)
+
+
+def _constructor_levels(problem, stack):
+    """Each group's level through the Level constructor, from the rows of the build."""
+    return [
+        tpqp.Level(
+            np.concatenate([r.J for r in rows]),
+            np.concatenate([r.xdot for r in rows]),
+            np.concatenate([r.activation for r in rows]),
+            np.concatenate([r.lower for r in rows]),
+            np.concatenate([r.upper for r in rows]),
+            group.hard,
+            group.name,
+        )
+        for rows, group in zip(problem.rows, stack.groups, strict=True)
+    ]
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_fast_build_gives_the_full_build_over_a_run(name, monkeypatch):
+    """Bit for bit, at every step of a closed loop whose actions switch back and forth.
+
+    The fast path (the layout of the previous build) must be the one taken
+    once the layout is known, and give the levels of the full path and of
+    the Level constructor, while tasks ramp in and out (transition
+    activations strictly between 0 and 1, and exactly 0).
+    """
+    try:
+        scenario = make_scenario(name, 0)
+    except ScenarioNotFound as error:  # a robot that is not installed
+        pytest.skip(str(error))
+    robot, stack = scenario.robot, scenario.stack
+    full_builds = []
+    full = stack._levels
+    monkeypatch.setattr(stack, "_levels", lambda *a: full_builds.append(1) or full(*a))
+    solver = tpqp.Solver("icat", on_failure="return")
+    actions = list(stack.actions.actions) if stack.actions is not None else []
+    ramps = 0
+    t = 0.0
+    for k in range(80):
+        if actions and k % 20 == 10:
+            stack.actions.switch(actions[(k // 20 + 1) % len(actions)], t)
+        built = len(full_builds)
+        problem = stack.build(robot, t)
+        assert len(full_builds) == built + (k == 0)  # the full path at the first build only
+        reference = _full_build(stack, robot, t)
+        _assert_same_levels(problem.levels, reference.levels)
+        _assert_same_levels(problem.levels, _constructor_levels(problem, stack))
+        if stack.actions is not None and stack.actions.in_transition(t):
+            ramps += 1
+        robot.integrate_inplace(solver.solve(problem.levels).ydot, scenario.dt)
+        t += scenario.dt
+    assert not actions or ramps > 0
+
+
+class _RowsOnDemand(tasks.VelocityTask):
+    """``m`` rows ``J = value``: a task whose row count changes when ``m`` does."""
+
+    default_category = Category.OPTIONAL
+    m = 2
+    value = 1.0
+
+    def _velocity_jacobian(self, robot):
+        return np.full((self.m, robot.n), self.value)
+
+    def _objective(self, x):
+        zeros = np.zeros(self.m)
+        return zeros, np.ones(self.m), zeros, zeros
+
+
+def test_a_structure_change_takes_the_full_path(robot, monkeypatch):
+    place(robot)
+    changing = _RowsOnDemand(name="changing")
+    group = tasks.PriorityGroup([tasks.JointLimitsTask(), changing], name="first")
+    stack = tasks.PriorityStack([group, [tasks.MinimumVelocityTask()]], robot=robot)
+    full_builds = []
+    full = stack._levels
+    monkeypatch.setattr(stack, "_levels", lambda *a: full_builds.append(1) or full(*a))
+
+    def build(expect_full):
+        built = len(full_builds)
+        problem = stack.build(robot)
+        assert len(full_builds) == built + expect_full
+        _assert_same_levels(problem.levels, _constructor_levels(problem, stack))
+        return problem
+
+    build(True)  # the first build
+    build(False)
+    changing.m = 3  # a task's row count
+    assert build(True).levels[0].m == robot.n_arm + 3
+    build(False)
+    group.hard = True  # a hard flag
+    assert build(True).levels[0].hard is True
+    build(False)
+    group.name = "renamed"  # a name
+    assert build(True).levels[0].name == "renamed"
+    stack.groups.append(tasks.PriorityGroup([tasks.ArmFixedTask()]))  # a group
+    assert len(build(True).levels) == 3
+    build(False)
+    other = robot.copy()  # a robot of the same model: the same layout
+    other.set_configuration(robot.configuration)
+    stack.build(other)
+    assert len(full_builds) == 5
+
+
+class _MisalignedRows(tasks.VelocityTask):
+    """Two rows whose xdot has one entry too many and activation one too few."""
+
+    default_category = Category.OPTIONAL
+
+    def _velocity_jacobian(self, robot):
+        return np.ones((2, robot.n))
+
+    def _objective(self, x):
+        return np.zeros(3), np.ones(1), np.zeros(2), np.zeros(2)
+
+
+def test_rows_of_inconsistent_lengths_are_refused_on_both_paths(robot):
+    """Their total is right (8 = 4 x 2): stacked blindly, the rows would shift."""
+    place(robot)
+    bad = _MisalignedRows(name="misaligned")
+    good = _RowsOnDemand(name="good")
+    stack = tasks.PriorityStack(
+        [tasks.PriorityGroup([good], name="ok"), tasks.PriorityGroup([bad], name="bad")],
+        robot=robot,
+    )
+    with pytest.raises(tpqp.ProblemError, match=r"level 'bad': xdot must have shape \(2,\)"):
+        stack.build(robot)  # the full path (first build)
+    stack.groups[1] = tasks.PriorityGroup([_RowsOnDemand(name="fine")], name="bad")
+    stack.build(robot)  # a layout recorded
+    stack.groups[1] = tasks.PriorityGroup([bad], name="bad")
+    with pytest.raises(tpqp.ProblemError, match=r"level 'bad': xdot must have shape \(2,\)"):
+        stack.build(robot)
+
+
+@pytest.mark.parametrize("rows", range(1, 9))
+def test_inequality_rows_in_floats_match_the_vector_rows(rows):
+    """Python-float rows (up to 8 rows) against numpy's, over every threshold mode."""
+    rng = np.random.default_rng(rows)
+    for trial in range(60):
+        mode = trial % 4
+        minimum = rng.uniform(-2.0, 0.0, rows)
+        maximum = rng.uniform(1.0, 3.0, rows)
+        band = rng.uniform(0.05, 0.4, rows)
+        if mode == 0:
+            maximum = None
+        elif mode == 1:
+            minimum = None
+        elif mode == 3:  # mixed: some rows one-sided
+            minimum = np.where(rng.random(rows) < 0.4, -np.inf, minimum)
+            maximum = np.where(np.isfinite(minimum) & (rng.random(rows) < 0.5), np.inf, maximum)
+        max_rate = None if rows == 1 or trial % 3 else float(rng.uniform(0.05, 0.5))
+        task = tasks.InequalityTask.__new__(_Threshold)
+        _Threshold.__init__(task, minimum=minimum, maximum=maximum, band=band, max_rate=max_rate)
+        task._check_rows(rows)
+        x = rng.uniform(-2.5, 3.5, rows)
+        scalar = task._objective(x)
+        vector = task._vector_rows(x)
+        for got, expected in zip(scalar, vector, strict=True):
+            assert got.shape == (rows,)
+            np.testing.assert_array_equal(np.isinf(got), np.isinf(expected))
+            finite = np.isfinite(expected)
+            np.testing.assert_allclose(got[finite], expected[finite], rtol=0.0, atol=4e-16)
+
+
+class _Threshold(tasks.InequalityTask):
+    default_category = Category.SAFETY
+
+    def _evaluate(self, robot):
+        raise AssertionError("not evaluated")

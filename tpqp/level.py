@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -522,25 +522,60 @@ def split_levels(
     V.flags.writeable = False
     xdot, activation, lower, upper = V
     n = J.shape[1]
-    levels = []
-    new = object.__new__
-    for k, name in enumerate(names):  # Level._fill, inlined: 8 levels make it count
+    levels: list[Level] = []
+    for k, name in enumerate(names):
         a, b = bounds[k], bounds[k + 1]
         flag = hard[k]
         if type(flag) is not bool:
             flag = check_flag(flag, "hard", _label(str(name), k), error=ProblemError)
-        level = new(Level)
-        _set(level, "J", J[a:b])
-        _set(level, "xdot", xdot[a:b])
-        _set(level, "activation", activation[a:b])
-        _set(level, "lower", lower[a:b])
-        _set(level, "upper", upper[a:b])
-        _set(level, "hard", flag)
-        _set(level, "name", name if type(name) is str else str(name))
-        _set(level, "m", b - a)
-        _set(level, "n", n)
-        levels.append(level)
+        level = _Unfrozen(
+            J[a:b],
+            xdot[a:b],
+            activation[a:b],
+            lower[a:b],
+            upper[a:b],
+            flag,
+            name if type(name) is str else str(name),
+            b - a,
+            n,
+        )
+        level.__class__ = Level  # type: ignore[assignment]  # same slots: see _Unfrozen
+        levels.append(cast(Level, level))
     return levels
+
+
+class _Unfrozen:
+    """A :class:`Level`'s memory layout without its frozen ``__setattr__``: fills it fast.
+
+    :func:`split_levels` fills one with plain attribute stores and turns it
+    into a Level by assigning ``__class__`` (allowed: the same slots on the
+    same base), about half the cost of nine ``object.__setattr__`` calls,
+    which counts at eight levels per control step.
+    """
+
+    __slots__ = Level.__slots__
+
+    def __init__(
+        self,
+        J: NDArray[np.float64],
+        xdot: NDArray[np.float64],
+        activation: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        hard: bool,
+        name: str,
+        m: int,
+        n: int,
+    ) -> None:
+        self.J = J
+        self.xdot = xdot
+        self.activation = activation
+        self.lower = lower
+        self.upper = upper
+        self.hard = hard
+        self.name = name
+        self.m = m
+        self.n = n
 
 
 def validate_hierarchy(levels: Sequence[Level]) -> int:

@@ -24,6 +24,10 @@ from .task import Task, TaskRows
 
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
 
+_FLOAT = np.dtype(np.float64)
+#: (rows per task, rows per level, n, structure): see PriorityStack._fast_levels
+_Layout = tuple[list[int], list[int], int, tuple[object, ...]]
+
 
 class PriorityGroup:
     """Tasks of one priority level.
@@ -139,6 +143,8 @@ class PriorityStack:
                         f"task {task.name!r} of the actions is not in the priority stack"
                     )
         self.actions = actions
+        self._layout: _Layout | None = None
+        self._names: list[str] = []
         if robot is not None:
             self.bind(robot)
 
@@ -178,10 +184,66 @@ class PriorityStack:
             rows = [task.compute(robot, transitions.get(id(task), 1.0)) for task in group.tasks]
             all_rows.append(rows)
             flat.extend(rows)
-        levels = self._levels(flat, all_rows)
+        layout = self._layout
+        levels = None if layout is None else self._fast_levels(layout, robot, flat)
+        if levels is None:
+            levels = self._levels(flat, all_rows, robot)
         return StackProblem(levels, all_rows, time.perf_counter() - start, t)
 
-    def _levels(self, flat: list[TaskRows], all_rows: list[list[TaskRows]]) -> list[Level]:
+    def _structure(self, robot: Robot) -> tuple[object, ...]:
+        """What the layout of the stacked rows depends on, beyond each task's rows.
+
+        The robot's model, and per group its tasks, hard flag and name.
+        """
+        return (robot.model, *[(g.tasks, g.hard, g.name) for g in self.groups])
+
+    def _fast_levels(
+        self, layout: _Layout, robot: Robot, flat: list[TaskRows]
+    ) -> list[Level] | None:
+        """The levels through the layout of the previous build, or None if it does not apply.
+
+        The layout (rows per task and per level, the width ``n``, what they
+        depend on) is recorded by :meth:`_levels`, the full path, at the
+        first build and whenever the structure changes: another model; a
+        group added, removed or changed, its hard flag or name; a task's row
+        count; rows that do not stack. When the rows fit it, they are stacked
+        into two new arrays with one call each, the shapes checked per task
+        (cheap: a task may change its rows at any step) and the values, what
+        is new, by :func:`tpqp.level.split_levels`'s one vectorized test.
+
+        Nothing is written in place: the levels of a build stay valid after
+        the next build. A :class:`tpqp.Solution` keeps its levels (for its
+        residual report) and the transition handling of the QP backends
+        compares a level's activations with the previous step's: levels
+        refreshed in place would change under both. New arrays cost two
+        allocations per step.
+        """
+        task_rows, sizes, n, structure = layout
+        try:
+            if (
+                [r.J.shape[0] for r in flat] != task_rows
+                or not _rows_aligned(flat)
+                or self._structure(robot) != structure
+            ):
+                return None
+            J = np.concatenate([r.J for r in flat], axis=0)
+            V = np.concatenate(
+                [r.xdot for r in flat]
+                + [r.activation for r in flat]
+                + [r.lower for r in flat]
+                + [r.upper for r in flat]
+            ).reshape(4, J.shape[0])
+        except (AttributeError, TypeError, ValueError):
+            return None  # rows that do not stack: the full path says why
+        if J.dtype != _FLOAT or V.dtype != _FLOAT or J.shape[1] != n:
+            return None
+        # the values are new: split_levels checks them (one vectorized test) and, on a bad
+        # value, raises the constructor's message for the first bad level, as the full path
+        return split_levels(J, V, sizes, [g.hard for g in self.groups], self._names)
+
+    def _levels(
+        self, flat: list[TaskRows], all_rows: list[list[TaskRows]], robot: Robot
+    ) -> list[Level]:
         """One level per group, from every task's rows stacked once and validated once.
 
         The Jacobians are stacked into one (M, n) array and the four row
@@ -189,9 +251,13 @@ class PriorityStack:
         (:func:`tpqp.level.split_levels`). A task whose rows do not fit (a
         Jacobian of the wrong width, vectors of the wrong length) gets the
         constructor's full validation, which names the level and the field.
+        On success, the layout is recorded for :meth:`_fast_levels`.
         """
         groups = self.groups
+        self._layout = None
         try:
+            if not _rows_aligned(flat):
+                raise ValueError("rows of different lengths")
             J = np.concatenate([r.J for r in flat], axis=0)
             V = np.concatenate(
                 [r.xdot for r in flat]
@@ -201,19 +267,37 @@ class PriorityStack:
             ).reshape(4, J.shape[0])
             if J.dtype != np.float64 or V.dtype != np.float64:
                 raise ValueError("not float64")
-        except ValueError:  # shapes that do not stack: let each level say what is wrong
+        except (ValueError, AttributeError):  # rows that do not stack: each level says why
             return [_level(rows, group) for rows, group in zip(all_rows, groups, strict=True)]
-        return split_levels(
-            J,
-            V,
-            [sum(r.J.shape[0] for r in rows) for rows in all_rows],
-            [group.hard for group in groups],
-            [group.name for group in groups],
-        )
+        sizes = [sum(r.J.shape[0] for r in rows) for rows in all_rows]
+        hard = [group.hard for group in groups]
+        names = [group.name for group in groups]
+        levels = split_levels(J, V, sizes, hard, names)
+        self._names = names
+        self._layout = ([r.J.shape[0] for r in flat], sizes, J.shape[1], self._structure(robot))
+        return levels
 
     def __repr__(self) -> str:
         inner = "\n    ".join(repr(group) for group in self.groups)
         return f"PriorityStack(\n    {inner}\n)"
+
+
+def _rows_aligned(flat: list[TaskRows]) -> bool:
+    """Every task's four vectors have shape (m,), m its Jacobian's rows.
+
+    Stacked, vectors of other lengths could still add up to the right total
+    and shift the rows of the tasks after them.
+    """
+    for r in flat:
+        shape = r.J.shape[:1]
+        if not (
+            r.xdot.shape == shape
+            and r.activation.shape == shape
+            and r.lower.shape == shape
+            and r.upper.shape == shape
+        ):
+            return False
+    return True
 
 
 def _level(rows: list[TaskRows], group: PriorityGroup) -> Level:
