@@ -165,11 +165,21 @@ class PriorityStack:
             robot: a :class:`tpqp.robots.RobotModel` with its state set.
             t: time [s] for the action transitions (required with actions).
 
+        The first build, and every build after a change of structure (the
+        robot's model, the groups, a hard flag or name, a task's row count),
+        validates everything and records the layout of the stacked rows;
+        the builds in between reuse it and check only the new data (each
+        task's shapes, and the values once for all levels).
+
         Returns:
-            The levels, the rows of every task and the build time.
+            The levels, the rows of every task and the build time. The levels
+            own their arrays: a later build never changes them (keep them,
+            e.g. in a :class:`tpqp.Solution`, as long as needed).
 
         Raises:
             TaskError: actions without ``t``, or a task undefined at this state.
+            tpqp.ProblemError: rows that make an invalid level (the message
+                names the level, the row and the field).
         """
         start = time.perf_counter()
         if self.actions is not None:
