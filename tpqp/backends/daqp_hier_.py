@@ -82,6 +82,11 @@ from .registry import Backend, BackendSpec, get_spec, register_backend
 #: DAQP keeps while solving a level biases its violation by about this much
 RAW_RHO = 1e-8
 
+#: the optimality check finds a row at its bound within this (``1 + |bound|`` times),
+#: then, if a level fails, within :data:`CHECK_WIDE`
+CHECK_TIGHT = 1e-6
+CHECK_WIDE = 1e-3
+
 
 def row_norms(J: np.ndarray) -> np.ndarray:
     """Euclidean norm of every row of ``J`` (shape (m, n)), without overflow.
@@ -106,24 +111,32 @@ class _Stack:
     A: np.ndarray  # scaled rows, shape (m, n)
     lo: np.ndarray  # scaled lower bounds, shape (m,)
     hi: np.ndarray  # scaled upper bounds, shape (m,)
-    breaks: list[int]  # cumulative end row of each DAQP level
-    order: list[int]  # tpqp level of each DAQP level's rows, hard ones first
-    dropped: list[tuple[int, int]]  # (tpqp level, row) of the zero rows dropped
     unit: np.ndarray  # the rows of A normalized, shape (m, n)
+    unit_lo: np.ndarray  # their bounds
+    unit_hi: np.ndarray
     level: np.ndarray  # DAQP level of each row of A, shape (m,)
-    hard_unit: np.ndarray  # active hard rows, normalized
-    hard_lo: np.ndarray
-    hard_hi: np.ndarray
-    hard_level: np.ndarray  # tpqp level of each hard row
+    breaks: list[int]  # cumulative end row of each DAQP level
+    order: list[int]  # tpqp level of each DAQP member level, hard ones first
+    dropped: list[tuple[int, int]]  # (tpqp level, row) of the zero rows dropped
+    pairs: list[tuple[int, int]]  # rows (stacked order) parallel to a higher equality row
+    min_norm: int  # the minimum-velocity level, not passed (DAQP's H = I), or -1
+    J: np.ndarray  # the member levels stacked, unscaled (for the hard check)
+    lower: np.ndarray
+    upper: np.ndarray
+    member: np.ndarray  # tpqp level of each stacked row of J
+    hard_rows: np.ndarray  # stacked indices of the active hard rows
+    hard_norm: np.ndarray  # their norms (1 for a zero row)
 
 
 def _is_minimum_velocity(level: Level) -> bool:
     """``J = I``, ``ydot = 0`` as equality rows, fully active: ``||ydot||^2`` minimized."""
     J = level.J
+    if J.shape[0] != J.shape[1] or level.hard:
+        return False
     return (
-        J.shape[0] == J.shape[1]
-        and bool((level.activation == 1.0).all())
-        and bool((level.lower == 0.0).all() and (level.upper == 0.0).all())
+        bool((level.activation == 1.0).all())
+        and not level.lower.any()
+        and not level.upper.any()
         and np.array_equal(J, np.eye(J.shape[0]))
     )
 
@@ -143,6 +156,139 @@ def _row_normalized(level: Level) -> Level:
     )
 
 
+def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
+    """The numpy reference of :func:`tpqp.kernels.daqp_hier.prepare` (same arguments, results)."""
+    nlev = 1 + int((~hard).sum())
+    active = activation > 0.0
+    rows = active & (np.isfinite(lower) | np.isfinite(upper))
+    is_hard = np.repeat(hard, sizes)
+    soft_index = np.cumsum(~hard) * ~hard  # 1, 2, ... for the soft members, 0 for hard ones
+    daqp_level = np.repeat(soft_index, sizes)
+    norms = row_norms(J)
+    starts = np.cumsum(np.concatenate([[0], sizes[:-1]])).astype(int)
+    top = np.repeat(np.maximum.reduceat(np.where(rows, norms, 0.0), starts), sizes)
+    zero = rows & np.where(is_hard, norms == 0.0, norms <= rtol * top)
+    scale = np.where(is_hard, norms, top)
+    scale[scale == 0.0] = 1.0
+    keep = rows & ~zero
+    d = scale[keep]
+    r = norms[keep]
+    Jk = J[keep]
+    A = Jk / d[:, None]
+    unit = Jk / r[:, None]
+    row_level = daqp_level[keep]
+    breaks = np.cumsum(np.bincount(row_level, minlength=nlev))
+    hard_rows = np.flatnonzero(active & is_hard)
+    hard_norm = norms[hard_rows]
+    hard_norm[hard_norm == 0.0] = 1.0
+    lo, hi = lower[keep], upper[keep]
+    ulo, uhi = lo / r, hi / r
+    pairs = parallel_pairs_numpy(unit, ulo, uhi, row_level)
+    return (
+        A,
+        lo / d,
+        hi / d,
+        ulo,
+        uhi,
+        unit,
+        row_level,
+        np.flatnonzero(keep),
+        np.flatnonzero(zero),
+        hard_rows,
+        hard_norm,
+        breaks,
+        pairs,
+    )
+
+
+def parallel_pairs_numpy(unit, lo, hi, level):
+    """Parallel row pairs ``(i, j)``, row ``i`` an equality row of a higher DAQP level than ``j``.
+
+    One Gram matrix of the normalized rows (``|a_i^T a_j| >= 1 - 1e-9``).
+    """
+    eq = lo == hi
+    if unit.shape[0] < 2 or not eq[level < level.max()].any():
+        return np.empty((0, 2), dtype=np.int64)  # no equality row above the last level
+    higher_eq = eq[:, None] & (level[:, None] < level[None, :])
+    return np.argwhere(higher_eq & (np.abs(unit @ unit.T) >= 1.0 - 1e-9))
+
+
+def hard_violation_numpy(J, lower, upper, hard_rows, hard_norm, member, x, tol):
+    """The numpy reference of :func:`tpqp.kernels.daqp_hier.hard_violation`."""
+    if not hard_rows.size:
+        return -1, 0.0
+    Jy = (J[hard_rows] @ x) / hard_norm
+    lo, hi = lower[hard_rows] / hard_norm, upper[hard_rows] / hard_norm
+    violation = np.maximum(Jy - hi, 0.0) + np.maximum(lo - Jy, 0.0)
+    bad = violation > tol
+    if not bad.any():
+        return -1, 0.0
+    levels = member[hard_rows]
+    first = int(levels[bad].min())
+    return first, float(violation[levels == first].max())
+
+
+def _classify_numpy(B, lo, hi, x, tol):
+    r = B @ x
+    v = np.maximum(r - hi, 0.0) - np.maximum(lo - r, 0.0)
+    fixed = np.abs(v) > tol
+    up = ~fixed & (r >= hi - tol * (1.0 + np.abs(hi)))
+    low = ~fixed & (r <= lo + tol * (1.0 + np.abs(lo)))
+    return r, v, fixed, up, low
+
+
+def _columns_numpy(B, above, fixed, up, low):
+    both = above & (fixed | (up & low))
+    plus = both | (above & up & ~low & ~fixed)
+    minus = both | (above & low & ~up & ~fixed)
+    rows = np.concatenate([np.flatnonzero(plus), np.flatnonzero(minus)])
+    sign = np.concatenate([np.ones(plus.sum()), -np.ones(minus.sum())])
+    return (B[rows] * sign[:, None]).T, rows, sign
+
+
+def check_numpy(B, lo, hi, row_level, nlev, x, min_norm, tight, wide, tol):
+    """The numpy reference of :func:`tpqp.kernels.daqp_hier.check` (scipy's ``nnls``)."""
+    from scipy.optimize import nnls
+
+    worst = 0.0
+    for k in range(1, nlev):
+        sel = row_level == k
+        value = 0.0
+        for band in (tight, wide):
+            _, v, fixed, up, low = _classify_numpy(B, lo, hi, x, band)
+            g = B[sel].T @ v[sel]
+            norm = max(1.0, float(np.linalg.norm(v[sel])))
+            value = float(np.linalg.norm(g)) / norm
+            if value <= tol:
+                break
+            M, _, _ = _columns_numpy(B, row_level < k, fixed, up, low)
+            if M.shape[1]:
+                value = float(nnls(M, -g, maxiter=50 * M.shape[1] + 50)[1]) / norm
+            if value <= tol:
+                break
+        if value > tol:
+            return k, value
+        worst = max(worst, value)
+    if min_norm:
+        nx = float(np.linalg.norm(x))
+        if nx == 0.0:
+            return -1, worst
+        r, _, fixed, up, low = _classify_numpy(B, lo, hi, x, wide)
+        M, rows, sign = _columns_numpy(B, row_level < nlev, fixed, up, low)
+        if not M.shape[1]:
+            gap = nx
+        else:
+            c = nnls(M, -x, maxiter=50 * M.shape[1] + 50)[0]
+            w = M @ c
+            value = np.where(fixed[rows], sign * r[rows], np.where(sign > 0, hi[rows], -lo[rows]))
+            sigma = float((c * np.where(c > 0.0, value, 0.0)).sum())
+            gap = 2.0 * max(0.5 * float(x @ x) + 0.5 * float(w @ w) + sigma, 0.0) / nx
+        if gap > tol:
+            return nlev, gap
+        worst = max(worst, gap)
+    return -1, worst
+
+
 class DAQPHierarchical(Backend):
     """DAQP's one-shot hierarchical QP.
 
@@ -152,15 +298,30 @@ class DAQPHierarchical(Backend):
             minimizes its raw squared violation (the cascade's objective)
             instead of the row-normalized one.
         fallback: backend that re-solves a stack on which DAQP exits with an
-            error or cannot be trusted (parallel rows, below); None reports
-            the failure. ``"auto"``: ``hqp`` when installed. In the
-            row-normalized mode the fallback solves the row-normalized stack
-            (every row divided by its norm), whose raw objective is DAQP's.
+            error or cannot be trusted (parallel rows, an answer that fails the
+            optimality check, below); None reports the failure. ``"auto"``:
+            ``hqp`` when installed. In the row-normalized mode the fallback
+            solves the row-normalized stack (every row divided by its norm),
+            whose raw objective is DAQP's.
         rtol: a row whose norm is at most ``rtol`` times its level's largest
             row norm is a zero row, dropped.
+        kernel: ``"numba"`` (the rows and the checks compiled, see
+            :mod:`tpqp.kernels.daqp_hier`; compiled on first use and cached) or
+            ``"numpy"`` (the vectorized numpy reference).
+        verify: check every level's optimality condition on DAQP's answer
+            (see :func:`tpqp.kernels.daqp_hier.check`); an answer that fails
+            is ``INACCURATE`` (or goes to the fallback), never ``SOLVED``.
+            False skips that check (the hard levels are checked always).
     """
 
-    defaults = {"profile": "default", "raw_violations": False, "fallback": "auto", "rtol": 1e-12}
+    defaults = {
+        "profile": "default",
+        "raw_violations": False,
+        "fallback": "auto",
+        "rtol": 1e-12,
+        "kernel": "numba",
+        "verify": True,
+    }
 
     def check_options(self) -> None:
         """Validate the options, set up DAQP's settings and build the fallback backend.
@@ -173,10 +334,14 @@ class DAQPHierarchical(Backend):
         self.profile = self.profile_option()
         self.raw = self.flag("raw_violations")
         self.rtol = self.number("rtol")
+        self.kernel = self.choice("kernel", ("numba", "numpy"))
+        self.verify = self.flag("verify")
         settings = SOLVERS["daqp"].settings(self.profile)
         settings.pop("eps_prox", None)  # H = I is positive definite
         self.settings = settings
         self._daqp = importlib.import_module("daqp")
+        self._eyes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._kernels: Any = None
         fallback = self.options["fallback"]
         if fallback == "auto":
             fallback = "hqp" if get_spec("hqp").available else None
@@ -191,108 +356,108 @@ class DAQPHierarchical(Backend):
             self._fallback = None
         self.fallback_name = fallback
 
+    def _functions(self) -> tuple[Any, Any, Any]:
+        """``(prepare, hard_violation, check)`` of the selected kernel."""
+        if self._kernels is None:
+            if self.kernel == "numba":
+                from ..kernels import daqp_hier as compiled
+
+                self._kernels = (compiled.prepare, compiled.hard_violation, compiled.check)
+            else:
+                self._kernels = (prepare_numpy, hard_violation_numpy, check_numpy)
+        return self._kernels
+
+    def warmup(self) -> None:
+        """Compile (or load from numba's cache) the kernels now, not in the first solve."""
+        if self.kernel != "numba":
+            return
+        box = Level(np.eye(2), np.zeros(2), lower=-np.ones(2), upper=np.ones(2), hard=True)
+        levels = [box, Level(np.ones((1, 2)), np.array([3.0])), Level(np.eye(2), np.zeros(2))]
+        self.solve(levels, 2)
+
     def _stack(self, levels: Sequence[Level]) -> _Stack:
         """DAQP's rows: every hard level first, then each soft level, zero rows dropped.
 
-        Vectorized over the whole stack (one norm per row, one scale per soft
-        level, each hard row by its own norm): this is the backend's per-call
-        cost around DAQP.
+        One norm per row, one scale per soft level, each hard row by its own
+        norm, and the rows parallel to a higher equality row, in one kernel call.
         """
         hard = [k for k, lv in enumerate(levels) if lv.hard]
         soft = [k for k, lv in enumerate(levels) if not lv.hard]
+        min_norm = -1
         if soft and _is_minimum_velocity(levels[soft[-1]]):
-            soft.pop()  # DAQP's H = I minimizes ||ydot||^2 last already
+            min_norm = soft.pop()  # DAQP's H = I minimizes ||ydot||^2 last already
         order = hard + soft
         members = [levels[k] for k in order]
-        sizes = [lv.J.shape[0] for lv in members]
         J = np.vstack([lv.J for lv in members])
         lower = np.concatenate([lv.lower for lv in members])
         upper = np.concatenate([lv.upper for lv in members])
-        active = np.concatenate([lv.activation for lv in members]) > 0.0
-        rows = active & (np.isfinite(lower) | np.isfinite(upper))
-        is_hard = np.repeat(np.array([lv.hard for lv in members]), sizes)
-        # DAQP level of each row: 0 for every hard level, then one per soft level
-        daqp_level = np.repeat(np.array([0] * len(hard) + list(range(1, len(soft) + 1))), sizes)
-        norms = row_norms(J)
-        starts = np.cumsum([0, *sizes[:-1]])
-        top = np.repeat(np.maximum.reduceat(np.where(rows, norms, 0.0), starts), sizes)
-        zero = rows & np.where(is_hard, norms == 0.0, norms <= self.rtol * top)
-        scale = np.where(is_hard, norms, top)
-        scale[scale == 0.0] = 1.0
-        keep = rows & ~zero
-        d = scale[keep]
-        Jk = J[keep]
-        A = Jk / d[:, None]
-        lo = lower[keep] / d
-        hi = upper[keep] / d
-        kept_level = daqp_level[keep]
-        breaks = np.cumsum(np.bincount(kept_level, minlength=1 + len(soft))).tolist()
-        source = np.repeat(np.array(order, dtype=int), sizes)
+        activation = np.concatenate([lv.activation for lv in members])
+        sizes = np.array([lv.J.shape[0] for lv in members], dtype=np.int64)
+        flags = np.array([lv.hard for lv in members], dtype=np.bool_)
+        prepare = self._functions()[0]
+        A, lo, hi, ulo, uhi, unit, row_level, _, zeros, hard_rows, hard_norm, breaks, pairs = (
+            prepare(J, lower, upper, activation, sizes, flags, self.rtol)
+        )
+        member = np.repeat(np.array(order, dtype=np.int64), sizes)
         dropped: list[tuple[int, int]] = []
-        if zero.any():
+        if zeros.size:
+            starts = np.cumsum(sizes) - sizes
             local = np.arange(J.shape[0]) - np.repeat(starts, sizes)
-            dropped = [(int(k), int(i)) for k, i in zip(source[zero], local[zero], strict=True)]
-        unit = Jk / norms[keep][:, None]
-        hard_rows = active & is_hard
-        hs = norms[hard_rows]
-        hs[hs == 0.0] = 1.0
+            dropped = [(int(member[i]), int(local[i])) for i in zeros]
         return _Stack(
             A,
             lo,
             hi,
-            breaks,
+            unit,
+            ulo,
+            uhi,
+            row_level,
+            breaks.tolist(),
             order,
             dropped,
-            unit,
-            kept_level,
-            J[hard_rows] / hs[:, None],
-            lower[hard_rows] / hs,
-            upper[hard_rows] / hs,
-            source[hard_rows],
+            [(int(i), int(j)) for i, j in pairs] if pairs.size else [],
+            min_norm,
+            J,
+            lower,
+            upper,
+            member,
+            hard_rows,
+            hard_norm,
         )
 
-    @staticmethod
-    def _parallel_rows(stack: _Stack) -> list[tuple[int, int]]:
-        """Parallel row pairs whose higher row is an equality row.
-
-        Returns:
-            Pairs ``(i, j)`` in stacked order, ``i`` in a higher DAQP level than ``j``, of
-            parallel rows where row ``i`` is an equality row.
-        """
-        level = stack.level
-        eq = stack.lo == stack.hi
-        if stack.A.shape[0] < 2 or not eq[level < level.max()].any():
-            return []  # no equality row above the last level: nothing to check
-        higher_eq = eq[:, None] & (level[:, None] < level[None, :])
-        U = stack.unit
-        pairs = np.argwhere(higher_eq & (np.abs(U @ U.T) >= 1.0 - 1e-9))
-        return [(int(i), int(j)) for i, j in pairs]
-
     def _daqp_solve(self, A, lo, hi, breaks, n):
+        eye = self._eyes.get(n)
+        if eye is None:
+            eye = self._eyes[n] = (np.eye(n), np.zeros(n))
         sense = np.zeros(A.shape[0], dtype=np.intc)
         bp = np.array(breaks, dtype=np.intc)
         if not self.raw:
-            return self._daqp.solve(np.eye(n), np.zeros(n), A, hi, lo, sense, bp, **self.settings)
+            return self._daqp.solve(eye[0], eye[1], A, hi, lo, sense, bp, **self.settings)
         model = self._daqp.Model()
         model.settings = self.settings
-        model.setup(np.eye(n), np.zeros(n), A, hi, lo, sense, bp)
+        model.setup(eye[0], eye[1], A, hi, lo, sense, bp)
         rho = np.full(A.shape[0], RAW_RHO)
         model.soft_weights(rho_l=rho, rho_u=rho)
         return model.solve()
+
+    @staticmethod
+    def _hard_count(stack: _Stack) -> int:
+        return len(stack.order) - (len(stack.breaks) - 1)
 
     def solve(self, levels: Sequence[Level], n: int) -> Solution:
         """Solve the hierarchy with one call to DAQP's hierarchical solver.
 
         Returns:
             The solution. DAQP's failure, a non-finite answer, a violated hard
-            level, or rows parallel to a higher equality row (where DAQP's
-            hierarchy is unreliable: ``INACCURATE``) give a status other than
-            ``SOLVED`` with the native status; with a fallback backend, those
-            stacks are solved by it instead.
+            level, rows parallel to a higher equality row (where DAQP's
+            hierarchy is unreliable) or an answer that fails the optimality
+            check of a level (``INACCURATE``, with the level) give a status
+            other than ``SOLVED`` with the native status; with a fallback
+            backend, those stacks are solved by it instead.
         """
         stack = self._stack(levels)
         A, lo, hi, breaks, order = stack.A, stack.lo, stack.hi, stack.breaks, stack.order
-        parallel = self._parallel_rows(stack)
+        parallel = stack.pairs
         if parallel and self._fallback is not None:
             reason = {"parallel_rows": parallel, "raw_violations": self.raw, "order": order}
             return self._fall_back(levels, n, "parallel rows in different levels", 0.0, reason, 0)
@@ -310,20 +475,9 @@ class DAQPHierarchical(Backend):
         }
         native, status = SOLVERS["daqp"].status(int(exitflag))
         ydot = np.array(x, dtype=float)
+        failed: int | None = None
         if status is Status.SOLVED:
-            if not np.isfinite(ydot).all():
-                status, native = Status.NON_FINITE, f"{native}, but the answer is not finite"
-            else:
-                worst = self._hard_violation(stack, ydot)
-                if worst is not None:
-                    status = Status.INFEASIBLE
-                    native = f"{native}, but hard level {worst[0]} is violated by {worst[1]:.3g}"
-                elif parallel:
-                    status = Status.INACCURATE
-                    native = (
-                        f"{native}, but rows {parallel[0]} (stacked order) are parallel to a "
-                        "higher equality row, where DAQP's hierarchy is unreliable"
-                    )
+            status, native, failed = self._verify(stack, ydot, native, extras)
         if status is not Status.SOLVED and self._fallback is not None:
             return self._fall_back(levels, n, native, qp_time, extras)
         if status is Status.SOLVED:
@@ -342,6 +496,7 @@ class DAQPHierarchical(Backend):
             status=status,
             options=dict(self.options),
             ranks=[None] * len(levels),
+            failed_level=failed,
             solver="daqp",
             native_status=native,
             qp_time=qp_time,
@@ -349,22 +504,56 @@ class DAQPHierarchical(Backend):
             extras=extras,
         )
 
-    def _hard_violation(self, stack: _Stack, ydot: np.ndarray) -> tuple[int, float] | None:
-        """The first hard level violated beyond the certificate tolerance, and by how much.
+    def _verify(
+        self, stack: _Stack, ydot: np.ndarray, native: str, extras: dict[str, Any]
+    ) -> tuple[Status, str, int | None]:
+        """Check DAQP's answer: finite, hard levels held, every level optimal.
 
-        Each hard row is measured in its own units (violation divided by the
-        row's norm, the distance of ``ydot`` to the row's feasible slab); a zero
-        row is violated when its bounds exclude 0.
+        Returns:
+            ``(status, native status, failed tpqp level)``.
         """
-        if not stack.hard_level.size:
-            return None
-        Jy = stack.hard_unit @ ydot
-        violation = np.maximum(Jy - stack.hard_hi, 0.0) + np.maximum(stack.hard_lo - Jy, 0.0)
-        bad = violation > self.profile.certify_tol
-        if not bad.any():
-            return None
-        first = int(stack.hard_level[bad].min())
-        return first, float(violation[stack.hard_level == first].max())
+        if not np.isfinite(ydot).all():
+            return Status.NON_FINITE, f"{native}, but the answer is not finite", None
+        _, hard_violation, check = self._functions()
+        tol = self.profile.certify_tol
+        first, worst = hard_violation(
+            stack.J, stack.lower, stack.upper, stack.hard_rows, stack.hard_norm, stack.member,
+            ydot, tol,
+        )
+        if first >= 0:
+            return (
+                Status.INFEASIBLE,
+                f"{native}, but hard level {first} is violated by {worst:.3g}",
+                int(first),
+            )
+        if stack.pairs:
+            return (
+                Status.INACCURATE,
+                f"{native}, but rows {stack.pairs[0]} (stacked order) are parallel to a "
+                "higher equality row, where DAQP's hierarchy is unreliable",
+                None,
+            )
+        if not self.verify:
+            return Status.SOLVED, native, None
+        B, blo, bhi = (stack.A, stack.lo, stack.hi) if self.raw else (
+            stack.unit, stack.unit_lo, stack.unit_hi
+        )
+        nlev = len(stack.breaks)
+        k, value = check(
+            B, blo, bhi, stack.level, nlev, ydot, stack.min_norm >= 0, CHECK_TIGHT, CHECK_WIDE, tol
+        )
+        extras["optimality_check"] = float(value)
+        if k < 0:
+            return Status.SOLVED, native, None
+        hard = self._hard_count(stack)
+        if k < nlev:
+            level = stack.order[hard + k - 1]
+            what = f"level {level} is not optimal (stationarity residual {value:.3g})"
+        else:
+            level = stack.min_norm
+            what = f"its norm exceeds the least one by up to {value:.3g}"
+        extras["failed_check"] = {"daqp_level": int(k), "level": int(level), "value": value}
+        return Status.INACCURATE, f"{native}, but {what}", int(level)
 
     def _fall_back(self, levels, n, native, qp_time, extras, calls=1) -> Solution:
         """Re-solve with the fallback backend; the answer records why and both QP costs."""
