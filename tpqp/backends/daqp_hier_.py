@@ -67,6 +67,7 @@ import importlib
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -119,6 +120,7 @@ class _Stack:
     order: list[int]  # tpqp level of each DAQP member level, hard ones first
     dropped: list[tuple[int, int]]  # (tpqp level, row) of the zero rows dropped
     pairs: list[tuple[int, int]]  # rows (stacked order) parallel to a higher equality row
+    any_parallel: bool  # some two rows of different DAQP levels are parallel
     min_norm: int  # the minimum-velocity level, not passed (DAQP's H = I), or -1
     J: np.ndarray  # the member levels stacked, unscaled (for the hard check)
     lower: np.ndarray
@@ -183,7 +185,7 @@ def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
     hard_norm[hard_norm == 0.0] = 1.0
     lo, hi = lower[keep], upper[keep]
     ulo, uhi = lo / r, hi / r
-    pairs = parallel_pairs_numpy(unit, ulo, uhi, row_level)
+    pairs, any_parallel = parallel_pairs_numpy(unit, ulo, uhi, row_level)
     return (
         A,
         lo / d,
@@ -198,19 +200,23 @@ def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
         hard_norm,
         breaks,
         pairs,
+        any_parallel,
     )
 
 
 def parallel_pairs_numpy(unit, lo, hi, level):
-    """Parallel row pairs ``(i, j)``, row ``i`` an equality row of a higher DAQP level than ``j``.
+    """The numpy reference of :func:`tpqp.kernels.daqp_hier.parallel_pairs`.
 
     One Gram matrix of the normalized rows (``|a_i^T a_j| >= 1 - 1e-9``).
     """
+    parallel = (np.abs(unit @ unit.T) >= 1.0 - 1e-9) & (level[:, None] != level[None, :])
     eq = lo == hi
-    if unit.shape[0] < 2 or not eq[level < level.max()].any():
-        return np.empty((0, 2), dtype=np.int64)  # no equality row above the last level
     higher_eq = eq[:, None] & (level[:, None] < level[None, :])
-    return np.argwhere(higher_eq & (np.abs(unit @ unit.T) >= 1.0 - 1e-9))
+    pairs = np.argwhere(np.triu(parallel) & higher_eq)
+    swapped = np.argwhere(np.tril(parallel) & higher_eq)
+    both = np.concatenate([pairs, swapped])
+    both = both[np.lexsort((both[:, 1], both[:, 0]))] if both.size else both
+    return both.reshape(-1, 2).astype(np.int64), bool(parallel.any())
 
 
 def hard_violation_numpy(J, lower, upper, hard_rows, hard_norm, member, x, tol):
@@ -228,42 +234,117 @@ def hard_violation_numpy(J, lower, upper, hard_rows, hard_norm, member, x, tol):
     return first, float(violation[levels == first].max())
 
 
-def _classify_numpy(B, lo, hi, x, tol):
+def _classify(B, lo, hi, x, band):
+    """Each row's value and signed violation, and whether it is fixed, at its upper, lower bound.
+
+    A row violated by more than ``band`` is *fixed* (its value is the same at
+    every optimal point of its level); a row within ``band (1 + |bound|)`` of a
+    bound is at it.
+    """
     r = B @ x
     v = np.maximum(r - hi, 0.0) - np.maximum(lo - r, 0.0)
-    fixed = np.abs(v) > tol
-    up = ~fixed & (r >= hi - tol * (1.0 + np.abs(hi)))
-    low = ~fixed & (r <= lo + tol * (1.0 + np.abs(lo)))
+    fixed = np.abs(v) > band
+    with np.errstate(invalid="ignore"):  # inf - inf at an infinite bound: never at it
+        up = ~fixed & (r >= hi - band * (1.0 + np.abs(hi)))
+        low = ~fixed & (r <= lo + band * (1.0 + np.abs(lo)))
     return r, v, fixed, up, low
 
 
-def _columns_numpy(B, above, fixed, up, low):
-    both = above & (fixed | (up & low))
-    plus = both | (above & up & ~low & ~fixed)
-    minus = both | (above & low & ~up & ~fixed)
-    rows = np.concatenate([np.flatnonzero(plus), np.flatnonzero(minus)])
-    sign = np.concatenate([np.ones(plus.sum()), -np.ones(minus.sum())])
-    return (B[rows] * sign[:, None]).T, rows, sign
+def _cone_daqp(daqp: Any, C: np.ndarray, free: np.ndarray, up: np.ndarray, g: np.ndarray):
+    """``min ||g + C^T c||``: ``c_i`` free where ``free``, else of ``up``'s sign.
+
+    ``c_i >= 0`` at an upper bound (``up``), ``c_i <= 0`` at a lower one.
+
+    By Moreau's decomposition the residual ``-(g + C^T c)`` is the projection of
+    ``-g`` on the polar cone ``{y: c_i^T y <= 0 (up), >= 0 (low), = 0 (free)}``:
+    one least-distance problem, ``min 1/2 ||y||^2 + g^T y`` over that cone, which
+    DAQP solves (not in its hierarchical mode); its multipliers are ``c``.
+
+    Returns:
+        ``(residual norm, c)``, or None when DAQP does not report optimal.
+    """
+    n = g.shape[0]
+    bu = np.where(free | up, 0.0, np.inf)
+    bl = np.where(free | ~up, 0.0, -np.inf)
+    y, _, exitflag, info = daqp.solve(
+        np.eye(n), g, C, bu, bl, np.zeros(C.shape[0], dtype=np.intc)
+    )
+    if exitflag != 1:
+        return None
+    return float(np.linalg.norm(y)), np.asarray(info["lam"], dtype=float)
 
 
-def check_numpy(B, lo, hi, row_level, nlev, x, min_norm, tight, wide, tol):
-    """The numpy reference of :func:`tpqp.kernels.daqp_hier.check` (scipy's ``nnls``)."""
+def _cone_nnls(C: np.ndarray, free: np.ndarray, up: np.ndarray, g: np.ndarray):
+    """The reference of :func:`_cone_daqp`: scipy's non-negative least squares.
+
+    A free multiplier is two non-negative ones (columns ``+c_i`` and ``-c_i``),
+    a lower-bound row's multiplier is ``-c``, ``c >= 0``.
+    """
     from scipy.optimize import nnls
 
+    sign = np.where(up & ~free, 1.0, -1.0)
+    M = np.hstack([(C * sign[:, None]).T, C[free].T])
+    c, res = nnls(M, -g, maxiter=50 * M.shape[1] + 50)
+    lam = c[: C.shape[0]] * sign
+    lam[free] += c[C.shape[0] :]
+    return float(res), lam
+
+
+def check_levels(B, lo, hi, row_level, nlev, x, min_norm, tol, cone, levels=True):
+    """The first DAQP level at which ``x`` is not optimal, and by how much.
+
+    Level ``k`` (objective ``1/2 ||v_k||^2``, ``v_k`` the signed violations of
+    its rows) is optimal over the optimal set of the levels above when its
+    gradient ``g = B_k^T v_k`` is minus a combination of the higher rows'
+    normals: of any sign for a row that is fixed (violated: its value is the
+    same over the higher optimal set; or two-sided), non-negative for a row at
+    its upper bound, non-positive at its lower bound. The residual of that
+    cone projection over ``max(1, ||v_k||)`` must be at most ``tol``, with the
+    rows at a bound found within :data:`CHECK_TIGHT` or else within
+    :data:`CHECK_WIDE`. With ``min_norm``, last, ``||x||`` must be the least
+    over the hierarchy's optimal set: the multipliers ``c`` of the same problem
+    for the gradient ``x`` give the Lagrangian lower bound
+    ``q = -1/2 ||C^T c||^2 - sum_i sigma_i(c_i)`` on ``1/2 ||x*||^2``
+    (``sigma_i`` the support function of row ``i``'s admissible values: its
+    value if fixed, else its bounds), so ``2 (1/2 ||x||^2 - q) / ||x||`` bounds
+    ``||x|| - ||x*||`` and must be at most ``tol``.
+
+    Args:
+        B: the rows DAQP solves (stacked, shape (m, n)).
+        lo: their lower bounds.
+        hi: their upper bounds.
+        row_level: each row's DAQP level (0: hard).
+        nlev: the number of DAQP levels.
+        x: DAQP's answer.
+        min_norm: check the minimum norm last.
+        tol: the largest residual (and norm gap) accepted.
+        cone: :func:`_cone_daqp` (bound to daqp) or :func:`_cone_nnls`.
+        levels: check the soft levels (else the minimum norm only).
+
+    Returns:
+        ``(level, value)``: the first failing DAQP level (``nlev`` for the
+        minimum norm) and its measure, or ``(-1, worst measure)``.
+    """
     worst = 0.0
-    for k in range(1, nlev):
+    classes = {}
+    for k in range(1, nlev if levels else 1):
         sel = row_level == k
         value = 0.0
-        for band in (tight, wide):
-            _, v, fixed, up, low = _classify_numpy(B, lo, hi, x, band)
+        for band in (CHECK_TIGHT, CHECK_WIDE):
+            if band not in classes:
+                classes[band] = _classify(B, lo, hi, x, band)
+            _, v, fixed, up, low = classes[band]
             g = B[sel].T @ v[sel]
             norm = max(1.0, float(np.linalg.norm(v[sel])))
             value = float(np.linalg.norm(g)) / norm
             if value <= tol:
                 break
-            M, _, _ = _columns_numpy(B, row_level < k, fixed, up, low)
-            if M.shape[1]:
-                value = float(nnls(M, -g, maxiter=50 * M.shape[1] + 50)[1]) / norm
+            rows = (row_level < k) & (fixed | up | low)
+            if rows.any():
+                out = cone(B[rows], fixed[rows] | (up[rows] & low[rows]), up[rows], g)
+                if out is None:
+                    out = _cone_nnls(B[rows], fixed[rows] | (up[rows] & low[rows]), up[rows], g)
+                value = out[0] / norm
             if value <= tol:
                 break
         if value > tol:
@@ -273,15 +354,26 @@ def check_numpy(B, lo, hi, row_level, nlev, x, min_norm, tight, wide, tol):
         nx = float(np.linalg.norm(x))
         if nx == 0.0:
             return -1, worst
-        r, _, fixed, up, low = _classify_numpy(B, lo, hi, x, wide)
-        M, rows, sign = _columns_numpy(B, row_level < nlev, fixed, up, low)
-        if not M.shape[1]:
+        if CHECK_WIDE not in classes:
+            classes[CHECK_WIDE] = _classify(B, lo, hi, x, CHECK_WIDE)
+        r, _, fixed, up, low = classes[CHECK_WIDE]
+        rows = fixed | up | low
+        if not rows.any():
             gap = nx
         else:
-            c = nnls(M, -x, maxiter=50 * M.shape[1] + 50)[0]
-            w = M @ c
-            value = np.where(fixed[rows], sign * r[rows], np.where(sign > 0, hi[rows], -lo[rows]))
-            sigma = float((c * np.where(c > 0.0, value, 0.0)).sum())
+            free = fixed[rows] | (up[rows] & low[rows])
+            out = cone(B[rows], free, up[rows], x)
+            if out is None:
+                out = _cone_nnls(B[rows], free, up[rows], x)
+            lam = out[1]
+            w = B[rows].T @ lam
+            rr, fx = r[rows], fixed[rows]
+            top = np.where(fx, rr, hi[rows])
+            bottom = np.where(fx, rr, lo[rows])
+            sigma = float(
+                (np.where(lam > 0.0, lam * np.where(lam > 0.0, top, 0.0), 0.0)).sum()
+                + (np.where(lam < 0.0, lam * np.where(lam < 0.0, bottom, 0.0), 0.0)).sum()
+            )
             gap = 2.0 * max(0.5 * float(x @ x) + 0.5 * float(w @ w) + sigma, 0.0) / nx
         if gap > tol:
             return nlev, gap
@@ -308,10 +400,16 @@ class DAQPHierarchical(Backend):
         kernel: ``"numba"`` (the rows and the checks compiled, see
             :mod:`tpqp.kernels.daqp_hier`; compiled on first use and cached) or
             ``"numpy"`` (the vectorized numpy reference).
-        verify: check every level's optimality condition on DAQP's answer
-            (see :func:`tpqp.kernels.daqp_hier.check`); an answer that fails
-            is ``INACCURATE`` (or goes to the fallback), never ``SOLVED``.
-            False skips that check (the hard levels are checked always).
+        verify: check DAQP's answer against each level's optimality condition
+            (:func:`check_levels`); an answer that fails is ``INACCURATE`` (or
+            goes to the fallback), never ``SOLVED``. ``"always"``: every
+            level, every stack. ``"auto"``: on the stacks where DAQP's
+            hierarchy was found wrong, every level when two rows of different
+            levels are parallel, the minimum norm when the last level is the
+            minimum-velocity level; the others are not checked (the check
+            costs one least-distance problem per violated level, several
+            times DAQP's own solve). ``"never"``. The hard levels are checked
+            always.
     """
 
     defaults = {
@@ -320,7 +418,7 @@ class DAQPHierarchical(Backend):
         "fallback": "auto",
         "rtol": 1e-12,
         "kernel": "numba",
-        "verify": True,
+        "verify": "auto",
     }
 
     def check_options(self) -> None:
@@ -335,7 +433,7 @@ class DAQPHierarchical(Backend):
         self.raw = self.flag("raw_violations")
         self.rtol = self.number("rtol")
         self.kernel = self.choice("kernel", ("numba", "numpy"))
-        self.verify = self.flag("verify")
+        self.verify = self.choice("verify", ("auto", "always", "never"))
         settings = SOLVERS["daqp"].settings(self.profile)
         settings.pop("eps_prox", None)  # H = I is positive definite
         self.settings = settings
@@ -357,14 +455,15 @@ class DAQPHierarchical(Backend):
         self.fallback_name = fallback
 
     def _functions(self) -> tuple[Any, Any, Any]:
-        """``(prepare, hard_violation, check)`` of the selected kernel."""
+        """``(prepare, hard_violation, cone projection)`` of the selected kernel."""
         if self._kernels is None:
             if self.kernel == "numba":
                 from ..kernels import daqp_hier as compiled
 
-                self._kernels = (compiled.prepare, compiled.hard_violation, compiled.check)
+                cone = partial(_cone_daqp, self._daqp)
+                self._kernels = (compiled.prepare, compiled.hard_violation, cone)
             else:
-                self._kernels = (prepare_numpy, hard_violation_numpy, check_numpy)
+                self._kernels = (prepare_numpy, hard_violation_numpy, _cone_nnls)
         return self._kernels
 
     def warmup(self) -> None:
@@ -395,9 +494,9 @@ class DAQPHierarchical(Backend):
         sizes = np.array([lv.J.shape[0] for lv in members], dtype=np.int64)
         flags = np.array([lv.hard for lv in members], dtype=np.bool_)
         prepare = self._functions()[0]
-        A, lo, hi, ulo, uhi, unit, row_level, _, zeros, hard_rows, hard_norm, breaks, pairs = (
-            prepare(J, lower, upper, activation, sizes, flags, self.rtol)
-        )
+        out = prepare(J, lower, upper, activation, sizes, flags, self.rtol)
+        A, lo, hi, ulo, uhi, unit, row_level, _, zeros, hard_rows, hard_norm, breaks = out[:12]
+        pairs, anyp = out[12], out[13]
         member = np.repeat(np.array(order, dtype=np.int64), sizes)
         dropped: list[tuple[int, int]] = []
         if zeros.size:
@@ -415,7 +514,8 @@ class DAQPHierarchical(Backend):
             breaks.tolist(),
             order,
             dropped,
-            [(int(i), int(j)) for i, j in pairs] if pairs.size else [],
+            sorted((int(i), int(j)) for i, j in pairs) if pairs.size else [],
+            bool(anyp),
             min_norm,
             J,
             lower,
@@ -514,7 +614,7 @@ class DAQPHierarchical(Backend):
         """
         if not np.isfinite(ydot).all():
             return Status.NON_FINITE, f"{native}, but the answer is not finite", None
-        _, hard_violation, check = self._functions()
+        _, hard_violation, cone = self._functions()
         tol = self.profile.certify_tol
         first, worst = hard_violation(
             stack.J, stack.lower, stack.upper, stack.hard_rows, stack.hard_norm, stack.member,
@@ -533,14 +633,17 @@ class DAQPHierarchical(Backend):
                 "higher equality row, where DAQP's hierarchy is unreliable",
                 None,
             )
-        if not self.verify:
+        if self.verify == "never" or (
+            self.verify == "auto" and not stack.any_parallel and stack.min_norm < 0
+        ):
             return Status.SOLVED, native, None
+        levels = self.verify == "always" or stack.any_parallel
         B, blo, bhi = (stack.A, stack.lo, stack.hi) if self.raw else (
             stack.unit, stack.unit_lo, stack.unit_hi
         )
         nlev = len(stack.breaks)
-        k, value = check(
-            B, blo, bhi, stack.level, nlev, ydot, stack.min_norm >= 0, CHECK_TIGHT, CHECK_WIDE, tol
+        k, value = check_levels(
+            B, blo, bhi, stack.level, nlev, ydot, stack.min_norm >= 0, tol, cone, levels
         )
         extras["optimality_check"] = float(value)
         if k < 0:
