@@ -76,17 +76,18 @@ def test_prepare_compiled_matches_numpy_reference():
     for kind, n, seed in _cases(300):
         levels = problems.fuzz_case(kind, n, seed).levels
         args = (*_members(levels), 1e-12)
-        a = compiled.prepare(*args)
+        a = dh.unpack(*compiled.prepare_packed(*args))
         b = dh.prepare_numpy(*args)
         for x, y in zip(a[:6], b[:6], strict=True):  # rows and bounds: norms summed apart
             assert x.shape == y.shape
             np.testing.assert_allclose(x, y, rtol=1e-13, atol=0.0)
-        for x, y in zip(a[6:12], b[6:12], strict=True):  # levels, indices, norms, breaks
+        for x, y in zip(a[6:11], b[6:11], strict=True):  # levels, indices, norms, breaks
+            assert x.shape == y.shape
             np.testing.assert_allclose(x, y, rtol=1e-13, atol=0.0)
-        assert sorted(map(tuple, a[12].tolist())) == sorted(map(tuple, b[12].tolist()))
-        assert a[13] == b[13]
-        seen_parallel += bool(a[13])
-        seen_zero += a[8].size > 0
+        assert sorted(map(tuple, a[11].tolist())) == sorted(map(tuple, b[11].tolist()))
+        assert a[12] == b[12]
+        seen_parallel += bool(a[12])
+        seen_zero += a[7].size > 0
     assert seen_parallel > 10 and seen_zero > 10  # both paths exercised
 
 
@@ -103,8 +104,8 @@ def test_hard_violation_compiled_matches_numpy_reference():
         out = dh.prepare_numpy(J, lower, upper, activation, sizes, hard, 1e-12)
         member = np.repeat(np.arange(sizes.size), sizes)
         x = rng.normal(size=n)
-        a = compiled.hard_violation(J, lower, upper, out[9], out[10], member, x, 1e-5)
-        b = dh.hard_violation_numpy(J, lower, upper, out[9], out[10], member, x, 1e-5)
+        a = compiled.hard_violation(J, lower, upper, out[8], out[9], member, x, 1e-5)
+        b = dh.hard_violation_numpy(J, lower, upper, out[8], out[9], member, x, 1e-5)
         assert a[0] == b[0]
         assert a[1] == pytest.approx(b[1], rel=1e-12, abs=0.0)
         hits += a[0] >= 0

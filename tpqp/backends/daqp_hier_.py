@@ -159,7 +159,11 @@ def _row_normalized(level: Level) -> Level:
 
 
 def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
-    """The numpy reference of :func:`tpqp.kernels.daqp_hier.prepare` (same arguments, results)."""
+    """The numpy reference of :func:`tpqp.kernels.daqp_hier.prepare` (same arguments).
+
+    Returns:
+        What :func:`unpack` makes of the compiled kernel's results.
+    """
     nlev = 1 + int((~hard).sum())
     active = activation > 0.0
     rows = active & (np.isfinite(lower) | np.isfinite(upper))
@@ -194,7 +198,6 @@ def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
         uhi,
         unit,
         row_level,
-        np.flatnonzero(keep),
         np.flatnonzero(zero),
         hard_rows,
         hard_norm,
@@ -217,6 +220,32 @@ def parallel_pairs_numpy(unit, lo, hi, level):
     both = np.concatenate([pairs, swapped])
     both = both[np.lexsort((both[:, 1], both[:, 0]))] if both.size else both
     return both.reshape(-1, 2).astype(np.int64), bool(parallel.any())
+
+
+def unpack(rows, reals, ints, counts):
+    """The results of :func:`tpqp.kernels.daqp_hier.prepare_packed` as :func:`prepare_numpy`'s.
+
+    Returns:
+        ``(A, lo, hi, unit_lo, unit_hi, unit, row_level, zeros, hard_rows, hard_norm,
+        breaks, pairs, any_parallel)``.
+    """
+    c, nlev, z, h, p, anyp = counts.tolist()
+    e = c + nlev + z + h
+    return (
+        rows[0],
+        reals[:c],
+        reals[c : 2 * c],
+        reals[2 * c : 3 * c],
+        reals[3 * c : 4 * c],
+        rows[1],
+        ints[:c],
+        ints[c + nlev : c + nlev + z],
+        ints[c + nlev + z : e],
+        reals[4 * c :],
+        ints[c : c + nlev],
+        ints[e:].reshape(p, 2),
+        bool(anyp),
+    )
 
 
 def hard_violation_numpy(J, lower, upper, hard_rows, hard_norm, member, x, tol):
@@ -460,8 +489,11 @@ class DAQPHierarchical(Backend):
             if self.kernel == "numba":
                 from ..kernels import daqp_hier as compiled
 
+                def prepare(*args: Any) -> tuple:
+                    return unpack(*compiled.prepare_packed(*args))
+
                 cone = partial(_cone_daqp, self._daqp)
-                self._kernels = (compiled.prepare, compiled.hard_violation, cone)
+                self._kernels = (prepare, compiled.hard_violation, cone)
             else:
                 self._kernels = (prepare_numpy, hard_violation_numpy, _cone_nnls)
         return self._kernels
@@ -487,7 +519,7 @@ class DAQPHierarchical(Backend):
             min_norm = soft.pop()  # DAQP's H = I minimizes ||ydot||^2 last already
         order = hard + soft
         members = [levels[k] for k in order]
-        J = np.vstack([lv.J for lv in members])
+        J = np.concatenate([lv.J for lv in members])
         lower = np.concatenate([lv.lower for lv in members])
         upper = np.concatenate([lv.upper for lv in members])
         activation = np.concatenate([lv.activation for lv in members])
@@ -495,8 +527,8 @@ class DAQPHierarchical(Backend):
         flags = np.array([lv.hard for lv in members], dtype=np.bool_)
         prepare = self._functions()[0]
         out = prepare(J, lower, upper, activation, sizes, flags, self.rtol)
-        A, lo, hi, ulo, uhi, unit, row_level, _, zeros, hard_rows, hard_norm, breaks = out[:12]
-        pairs, anyp = out[12], out[13]
+        A, lo, hi, ulo, uhi, unit, row_level, zeros, hard_rows, hard_norm, breaks = out[:11]
+        pairs, anyp = out[11], out[12]
         member = np.repeat(np.array(order, dtype=np.int64), sizes)
         dropped: list[tuple[int, int]] = []
         if zeros.size:
