@@ -39,8 +39,8 @@ target): on random stacks of unit rows with such repeats, 28 of 60 fail the
 lexicographic certificate, against 0 of 60 without; rows parallel to a
 higher *inequality* row (a joint-limit row under a velocity box) were
 answered right in 60 of 60. Such pairs are detected before the call
-(``|a_i^T a_j| >= (1 - 1e-9) ||a_i|| ||a_j||``, one Gram matrix of the
-normalized rows) and listed in ``extras["parallel_rows"]``; the stack then
+(``|a_i^T a_j| >= (1 - 1e-9) ||a_i|| ||a_j||`` on the normalized rows, in
+the compiled kernel with the scaling) and listed in ``extras["parallel_rows"]``; the stack then
 goes to the fallback (``extras["fallback"]`` says so; in the row-normalized
 mode the fallback gets the row-normalized stack, so the objective is the
 same), or, with none, the answer is reported ``INACCURATE`` (it may be
@@ -57,8 +57,23 @@ infeasible when their bounds exclude 0.
 
 **Checks.** A hard row violated by more than the profile's certificate
 tolerance (in the row's own units: violation over row norm) is reported
-``INFEASIBLE``, and a
-non-finite answer ``NON_FINITE``, whatever DAQP's exit flag said.
+``INFEASIBLE``, and a non-finite answer ``NON_FINITE``, whatever DAQP's exit
+flag said. DAQP's exit flag 2 ("soft optimal") is not a proof either: on two
+soak stacks it came with answers that are not the lexicographic optimum. On
+one (``degenerate``, n = 12) three rows of lower levels are parallel to
+*inequality* rows of higher levels (one of those left violated by its level,
+so its value is fixed below as an equality row's is); DAQP's answer is
+worse than the optimum at the last level by 0.7, and unstable: a change of
+the input rows in the last bit moves its violation from 2.03 to 1.39
+(optimum 1.33). On the other (``random``, n = 15, a minimum-velocity last
+level) every row is satisfied and DAQP's ``||ydot||`` exceeds the least by
+9.4e-5, one row 1e-4 inside its bound where the optimum has it active.
+So the answer is checked against each level's optimality condition
+(:func:`check_levels`; option ``verify``), and one that fails is
+``INACCURATE`` at its level, never ``SOLVED``. By default (``"auto"``) the
+check runs on the stacks of those two kinds only (rows parallel across
+levels, a minimum-velocity last level): it costs a least-distance problem
+per violated level, several times DAQP's own solve.
 """
 
 from __future__ import annotations
