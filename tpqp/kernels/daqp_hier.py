@@ -188,21 +188,16 @@ def parallel_pairs(unit, lo, hi, row_level):
         row of a level above ``j``'s, and whether any two rows of different
         levels are parallel (``|a_i^T a_j| >= 1 - PARALLEL``).
     """
-    count, n = unit.shape
-    last = 0
-    for c in range(count):
-        if row_level[c] > last:
-            last = row_level[c]
+    count = unit.shape[0]
     found = []
     any_parallel = False
+    if count < 2:
+        return np.empty((0, 2), dtype=np.int64), any_parallel
+    rows = np.ascontiguousarray(unit)
+    G = rows @ rows.T
     for i in range(count):
         for j in range(i + 1, count):
-            if row_level[i] == row_level[j]:
-                continue
-            s = 0.0
-            for t in range(n):
-                s += unit[i, t] * unit[j, t]
-            if abs(s) < 1.0 - PARALLEL:
+            if row_level[i] == row_level[j] or abs(G[i, j]) < 1.0 - PARALLEL:
                 continue
             any_parallel = True
             if lo[i] == hi[i] and row_level[i] < row_level[j]:
