@@ -70,13 +70,11 @@ def test_soak_stacks_daqp_answers_wrong_are_not_solved(kernel, case, level, what
 
 
 def test_prepare_compiled_matches_numpy_reference():
-    from tpqp.kernels import daqp_hier as compiled
-
     seen_parallel = seen_zero = 0
     for kind, n, seed in _cases(300):
         levels = problems.fuzz_case(kind, n, seed).levels
         args = (*_members(levels), 1e-12)
-        a = dh.unpack(*compiled.prepare_packed(*args))
+        a = dh.prepare_compiled(*args)
         b = dh.prepare_numpy(*args)
         for x, y in zip(a[:6], b[:6], strict=True):  # rows and bounds: norms summed apart
             assert x.shape == y.shape

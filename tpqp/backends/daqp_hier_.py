@@ -177,7 +177,7 @@ def prepare_numpy(J, lower, upper, activation, sizes, hard, rtol):
     """The numpy reference of :func:`tpqp.kernels.daqp_hier.prepare` (same arguments).
 
     Returns:
-        What :func:`unpack` makes of the compiled kernel's results.
+        What :func:`prepare_compiled` returns.
     """
     nlev = 1 + int((~hard).sum())
     active = activation > 0.0
@@ -237,28 +237,39 @@ def parallel_pairs_numpy(unit, lo, hi, level):
     return both.reshape(-1, 2).astype(np.int64), bool(parallel.any())
 
 
-def unpack(rows, reals, ints, counts):
-    """The results of :func:`tpqp.kernels.daqp_hier.prepare_packed` as :func:`prepare_numpy`'s.
+def prepare_compiled(J, lower, upper, activation, sizes, hard, rtol, prepare_into=None):
+    """The compiled :func:`tpqp.kernels.daqp_hier.prepare_into` on fresh arrays.
 
     Returns:
-        ``(A, lo, hi, unit_lo, unit_hi, unit, row_level, zeros, hard_rows, hard_norm,
-        breaks, pairs, any_parallel)``.
+        What :func:`prepare_numpy` returns (views of those arrays).
     """
-    c, nlev, z, h, p, anyp = counts.tolist()
+    if prepare_into is None:
+        from ..kernels.daqp_hier import prepare_into
+    m, n = J.shape
+    nlev = 1 + int(hard.size - hard.sum())
+    rows = np.empty((2, m, n))
+    reals = np.empty(5 * m)
+    ints = np.empty(4 * m + nlev + 8, dtype=np.int64)
+    c, nlev, z, h, p, anyp = prepare_into(
+        J, lower, upper, activation, sizes, hard, rtol, rows, reals, ints
+    )
     e = c + nlev + z + h
+    if e + 2 * p > ints.shape[0]:  # more pairs than room: once more with room for them
+        ints = np.empty(e + 2 * p, dtype=np.int64)
+        prepare_into(J, lower, upper, activation, sizes, hard, rtol, rows, reals, ints)
     return (
-        rows[0],
+        rows[0, :c],
         reals[:c],
         reals[c : 2 * c],
         reals[2 * c : 3 * c],
         reals[3 * c : 4 * c],
-        rows[1],
+        rows[1, :c],
         ints[:c],
         ints[c + nlev : c + nlev + z],
         ints[c + nlev + z : e],
-        reals[4 * c :],
+        reals[4 * c : 4 * c + h],
         ints[c : c + nlev],
-        ints[e:].reshape(p, 2),
+        ints[e : e + 2 * p].reshape(p, 2),
         bool(anyp),
     )
 
@@ -504,10 +515,8 @@ class DAQPHierarchical(Backend):
             if self.kernel == "numba":
                 from ..kernels import daqp_hier as compiled
 
-                def prepare(*args: Any) -> tuple:
-                    return unpack(*compiled.prepare_packed(*args))
-
                 cone = partial(_cone_daqp, self._daqp)
+                prepare = partial(prepare_compiled, prepare_into=compiled.prepare_into)
                 self._kernels = (prepare, compiled.hard_violation, cone)
             else:
                 self._kernels = (prepare_numpy, hard_violation_numpy, _cone_nnls)

@@ -246,38 +246,50 @@ def hard_violation(J, lower, upper, hard_rows, hard_norm, member_of_row, x, tol)
 
 
 @njit(cache=True)
-def prepare_packed(J, lower, upper, activation, sizes, hard, rtol):
-    """:func:`prepare`'s results in four arrays (each array returned to Python costs a box).
+def prepare_into(J, lower, upper, activation, sizes, hard, rtol, rows, reals, ints):
+    """:func:`prepare`, its results written into the caller's arrays.
+
+    No array is returned: each array numba hands back to Python costs
+    microseconds to box.
+
+    Args:
+        J: as :func:`prepare`.
+        lower: as :func:`prepare`.
+        upper: as :func:`prepare`.
+        activation: as :func:`prepare`.
+        sizes: as :func:`prepare`.
+        hard: as :func:`prepare`.
+        rtol: as :func:`prepare`.
+        rows: shape (2, m, n): ``A`` and the normalized rows in ``[:, :c]``.
+        reals: shape (>= 5 m): the bounds ``lo, hi, unit_lo, unit_hi`` (``c`` each),
+            then the hard rows' norms.
+        ints: the rows' DAQP levels (``c``), the breaks, the zero rows, the hard rows,
+            then the pairs flattened, as many as fit.
 
     Returns:
-        ``(rows, reals, ints, sizes)``: ``rows`` of shape (2, c, n) holds ``A`` and
-        the normalized rows; ``reals`` the bounds ``lo, hi, unit_lo, unit_hi`` (c
-        each) then the hard rows' norms; ``ints`` the rows' DAQP levels (c), the
-        breaks, the zero rows, the hard rows and the pairs (flattened); ``sizes``
-        ``(c, levels, zero rows, hard rows, pairs, any_parallel)``.
+        ``(c, levels, zero rows, hard rows, pairs, any_parallel)``; when the pairs
+        did not fit in ``ints`` they are not written (call again with more room).
     """
     out = prepare(J, lower, upper, activation, sizes, hard, rtol)
     A, lo, hi, ulo, uhi, unit, row_level = out[0], out[1], out[2], out[3], out[4], out[5], out[6]
     zeros, hard_rows, hard_norm, breaks, pairs, any_parallel = (
         out[8], out[9], out[10], out[11], out[12], out[13]
     )
-    c, n = A.shape
-    rows = np.empty((2, c, n))
-    rows[0] = A
-    rows[1] = unit
+    c = A.shape[0]
+    rows[0, :c] = A
+    rows[1, :c] = unit
     h = hard_rows.shape[0]
-    reals = np.empty(4 * c + h)
     reals[:c] = lo
     reals[c : 2 * c] = hi
     reals[2 * c : 3 * c] = ulo
     reals[3 * c : 4 * c] = uhi
-    reals[4 * c :] = hard_norm
+    reals[4 * c : 4 * c + h] = hard_norm
     nlev, z, p = breaks.shape[0], zeros.shape[0], pairs.shape[0]
-    ints = np.empty(c + nlev + z + h + 2 * p, dtype=np.int64)
     ints[:c] = row_level
     ints[c : c + nlev] = breaks
     ints[c + nlev : c + nlev + z] = zeros
-    ints[c + nlev + z : c + nlev + z + h] = hard_rows
-    ints[c + nlev + z + h :] = pairs.ravel()
-    counts = np.array([c, nlev, z, h, p, 1 if any_parallel else 0], dtype=np.int64)
-    return rows, reals, ints, counts
+    e = c + nlev + z + h
+    ints[c + nlev + z : e] = hard_rows
+    if e + 2 * p <= ints.shape[0]:
+        ints[e : e + 2 * p] = pairs.ravel()
+    return c, nlev, z, h, p, any_parallel
