@@ -123,6 +123,32 @@ def test_no_constraint_rows(solver, native):
         assert np.abs(result.x - expected).max() <= tol * (1 + np.abs(expected).max())
 
 
+@pytest.mark.skipif(not module_available("quadprog"), reason="quadprog not installed")
+def test_quadprog_false_no_solution_is_retried():
+    """hqp-quadprog called stack_of_tasks(3) infeasible at level 2 (quadprog's own verdict).
+
+    The level QPs hold box rows that are tight and parallel at the optimum;
+    quadprog's infeasibility test fires on their round-off. The answer must
+    now be the cascade's answer over another exact QP solver (DAQP's dual
+    active set; ``daqp-hier`` is no reference here: it minimizes row-scaled
+    violations, a different optimum on these stacks).
+    """
+    from tpqp.problems import stack_of_tasks
+
+    for seed in (3, 5, 11):
+        levels = stack_of_tasks(seed)
+        solution = tpqp.solve(levels, "hqp-quadprog", kernel="numpy")
+        assert solution.status is Status.SOLVED, (seed, solution.failed_level)
+        reference = tpqp.solve(levels, "hqp-daqp", kernel="numpy").ydot
+        assert np.abs(solution.ydot - reference).max() <= 1e-8 * (1 + np.abs(reference).max())
+    # an infeasible QP stays infeasible after the retry: x >= 1 and x <= 0
+    result = QPSolver("quadprog").solve(
+        np.eye(1), np.zeros(1), np.ones((2, 1)), np.array([1.0, -np.inf]),
+        np.array([np.inf, 0.0]),
+    )  # fmt: skip
+    assert result.status is not Status.SOLVED
+
+
 def test_weighted_quadprog_solves_equality_only_stacks():
     """weighted-quadprog failed on every equality-only stack (IndexError in tpqp's call).
 

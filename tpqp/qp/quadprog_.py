@@ -24,7 +24,18 @@ class QuadprogAdapter(Adapter):
     ``C x >= lo``, infinite sides dropped). With no row left, quadprog is
     called without constraints (``C=None``): an empty ``(n, 0)`` constraint
     matrix makes quadprog 0.1 raise ``IndexError``.
+
+    quadprog declares some feasible QPs infeasible: when rows that are tight
+    at the optimum are linearly dependent (copies, parallel rows, a level's
+    held rows), round-off makes one of them look violated and its
+    infeasibility test fires. Such a QP is solved once more with every side
+    moved out by :attr:`RETRY_MARGIN` ``(1 + |bound|)``; the answer says so in
+    its native status, and the cascade's polish or tolerance judges it
+    against the original bounds, as any other answer.
     """
+
+    #: relative widening of the bounds for the retry of a "no solution" answer
+    RETRY_MARGIN = 1e-10
 
     def __init__(self, facts: SolverFacts, profile: Profile) -> None:
         super().__init__(facts, profile)
@@ -55,7 +66,14 @@ class QuadprogAdapter(Adapter):
         try:
             x = self._solve(H, -f, A, b, 0)[0]
         except ValueError as error:  # quadprog reports failures as ValueError
-            return self.failure(str(error), time.perf_counter() - start)
+            if b is None or "inconsistent" not in str(error):
+                return self.failure(str(error), time.perf_counter() - start)
+            try:
+                x = self._solve(H, -f, A, b - self.RETRY_MARGIN * (1.0 + np.abs(b)), 0)[0]
+            except ValueError:
+                return self.failure(str(error), time.perf_counter() - start)
+            status = f"solved (bounds widened by {self.RETRY_MARGIN:g} after: {error})"
+            return QPResult(np.array(x), Status.SOLVED, status, time.perf_counter() - start)
         return QPResult(np.array(x), Status.SOLVED, "solved", time.perf_counter() - start)
 
 
