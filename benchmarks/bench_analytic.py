@@ -154,9 +154,9 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
     backend = solvers["icat numba"].backend
     solvers["icat numba"].solve(levels)  # creates the packing buffers of this shape
     (buffers,) = backend._buffers.values()
-    packed = (buffers.J, buffers.xdot, buffers.act, buffers.offsets)
-    L = len(levels)
-    calls["icat numba: kernel alone"] = lambda: backend._kernel(*packed, n, L, buffers.limit)
+    kernel = backend._kernel_function()
+    out = np.empty(buffers.size)
+    calls["icat numba: kernel alone"] = lambda: kernel(*buffers.args, out)
     calls["  validate_hierarchy"] = lambda: validate_hierarchy(levels)
     calls["  pack (reused buffers)"] = lambda: (
         np.concatenate([lv.J for lv in levels], out=buffers.J),

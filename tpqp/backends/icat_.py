@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy.linalg import lapack
@@ -181,8 +182,8 @@ class ICAT(AnalyticCascade):
             rho_prefix = rho
         return rho, rho_prefix, ranks
 
-    def _kernel(self, J, xdot, act, offsets, n, prefix, limit):
-        return compiled().icat_cascade(J, xdot, act, offsets, n, *self._parameters, prefix, limit)
+    def _kernel_function(self) -> Any:
+        return compiled().icat_cascade
 
 
 register_backend(

@@ -78,11 +78,16 @@ class PackBuffers:
         act: view of the second half, shape (R,).
         offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, int64.
         limit: the largest ``|J_ij|`` the backend accepts for this shape.
+        size: entries of the kernel's output, ``2 n + L + 1``.
+        args: every argument of the kernel but its output, in its order
+            (built once: the hot path makes one call with them).
     """
 
-    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit")
+    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit", "size", "args")
 
-    def __init__(self, n: int, rows: Sequence[int], limit: float) -> None:
+    def __init__(
+        self, n: int, rows: Sequence[int], limit: float, parameters: tuple[Any, ...] = ()
+    ) -> None:
         R = int(sum(rows))
         self.J = np.empty((R, n))
         self.vectors = np.empty(2 * R)
@@ -90,6 +95,9 @@ class PackBuffers:
         self.act = self.vectors[R:]
         self.offsets = np.concatenate([[0], np.cumsum(rows, dtype=np.int64)]).astype(np.int64)
         self.limit = limit
+        self.size = 2 * n + len(rows) + 1
+        # prefix = L: the kernel's partial answer is unused on this path
+        self.args = (self.J, self.xdot, self.act, self.offsets, n, *parameters, len(rows), limit)
 
 
 class AnalyticCascade(Backend):
@@ -144,18 +152,25 @@ class AnalyticCascade(Backend):
     """
 
     base_defaults: dict[str, Any] = {"kernel": "numba", "hard_tol": 1e-9}
+    #: the kernel's option arguments, in its order (set by ``check_options``)
+    _parameters: tuple[Any, ...] = ()
 
     def check_common(self) -> None:
         """Validate the options shared by the analytic cascades."""
         self.kernel = self.choice("kernel", ("numba", "numpy"))
         self.hard_tol = self.number("hard_tol", strict=True)
         self._buffers: dict[tuple[int, ...], PackBuffers] = {}
+        self._compiled: Any = None  # the kernel, set with the first buffers
 
     # --- to be provided by the cascade ----------------------------------------
 
     def _cascade_numpy(
         self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
     ) -> tuple[NDArray, NDArray, NDArray]:
+        raise NotImplementedError
+
+    def _kernel_function(self) -> Any:
+        """The compiled kernel of :mod:`tpqp.kernels.analytic` (imports numba)."""
         raise NotImplementedError
 
     def _kernel(
@@ -169,7 +184,9 @@ class AnalyticCascade(Backend):
         limit: float,
     ) -> NDArray[np.float64]:
         """The compiled kernel's raw output (see :mod:`tpqp.kernels.analytic`)."""
-        raise NotImplementedError
+        out = np.empty(2 * n + offsets.size)
+        self._kernel_function()(J, xdot, act, offsets, n, *self._parameters, prefix, limit, out)
+        return out
 
     def _precheck(self, J: NDArray, levels: Sequence[Level]) -> tuple[int, str] | None:
         """Level and reason the cascade cannot run on the packed ``J`` (None: it can)."""
@@ -256,11 +273,9 @@ class AnalyticCascade(Backend):
         np.concatenate(
             [lv.xdot for lv in levels] + [lv.activation for lv in levels], out=buffers.vectors
         )
-        L = len(levels)
+        out = np.empty(buffers.size)
         try:
-            out = self._kernel(
-                buffers.J, buffers.xdot, buffers.act, buffers.offsets, n, L, buffers.limit
-            )
+            self._compiled(*buffers.args, out)
         except np.linalg.LinAlgError as exc:  # LAPACK did not converge
             return self._failure(levels, n, Status.FAILED, f"LAPACK: {exc}")
         if out[-1] > buffers.limit:
@@ -271,14 +286,15 @@ class AnalyticCascade(Backend):
             ydot=out[:n],
             backend=self.name,
             options=dict(self.options),
-            ranks=out[2 * n : 2 * n + L].astype(np.int64).tolist(),
+            ranks=out[2 * n : buffers.size - 1].astype(np.int64).tolist(),
         )
 
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
         if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
             self._buffers.clear()
+        self._compiled = self._kernel_function()
         n, rows = key[1], key[2:]
-        buffers = PackBuffers(n, rows, self._entry_limit(sum(rows) * n))
+        buffers = PackBuffers(n, rows, self._entry_limit(sum(rows) * n), self._parameters)
         self._buffers[key] = buffers
         return buffers
 
@@ -551,8 +567,8 @@ class TaskPriority(AnalyticCascade):
             rho_prefix = rho
         return rho, rho_prefix, ranks
 
-    def _kernel(self, J, xdot, act, offsets, n, prefix, limit):
-        return compiled().tp_cascade(J, xdot, act, offsets, n, *self._parameters, prefix, limit)
+    def _kernel_function(self) -> Any:
+        return compiled().tp_cascade
 
 
 register_backend(

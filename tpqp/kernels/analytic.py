@@ -11,7 +11,8 @@ levels arrive packed once by the backend:
 - ``offsets``: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``,
   shape (L + 1,), int64.
 
-Both return one float64 array (one array crosses back into Python faster
+Both fill one float64 array the caller passes, ``out`` of ``2 n + L + 1``
+entries (an array passed in costs less than one returned, and one less
 than three): ``out[:n]`` the answer ``ydot``, ``out[n:2n]`` the partial
 answer after the first ``prefix`` levels, ``out[2n:2n + L]`` the rank each
 level saw (whole numbers) and ``out[-1]`` the largest ``|J_ij|``, checked
@@ -29,8 +30,9 @@ with ``shift`` the threshold (at least ``1e-4`` of
 ``trace(G)``, which bounds the condition number and keeps the solve within
 about 1e-12 of the decomposition). It can err only for an eigenvalue within
 the factorization's round-off (``~ m eps trace(G)``, far below the shift) of
-the shift, where the decomposition's own decision is as ambiguous. The
-tests cross-check both against the numpy loop
+the shift, where the decomposition's own decision is as ambiguous. iCAT's
+kernel also skips what its answer does not need (see :func:`icat_cascade`).
+The tests cross-check both against the numpy loop
 (tests/test_kernels_analytic.py).
 
 This module imports numba: only the backends import it, on first use.
@@ -184,7 +186,7 @@ def mv(A, x):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def tp_cascade(
-    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit
+    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit, out
 ):  # pragma: no cover - compiled
     """The ``tp`` cascade: ``rho += Q W^# (xdot - J rho)``, ``Q -= Q W^# W`` per level.
 
@@ -192,18 +194,18 @@ def tp_cascade(
     :data:`FORM_EXACT`, :data:`FORM_DLS` or :data:`FORM_SVD`; singular
     values ``s <= rtol ||J_k||_F`` of ``W = J_k Q`` map to 0.
 
-    The last entry of the output is ``max |J_ij|``; above ``limit`` the
-    cascade does not run (the answer is left zero) and the caller refuses
-    the stack.
+    ``out``: the caller's array of ``2 n + L + 1`` entries, overwritten. Its
+    last entry is ``max |J_ij|``; above ``limit`` the cascade does not run
+    (the answer is left zero) and the caller refuses the stack.
     """
     L = offsets.size - 1
-    out = np.zeros(2 * n + L + 1)
+    out[:] = 0.0
     rho = out[:n]
     rho_prefix = out[n : 2 * n]
     ranks = out[2 * n : 2 * n + L]
     out[-1] = _largest(J)
     if out[-1] > limit:
-        return out
+        return
     Q = np.eye(n)
     for k in range(L):
         if k == prefix:
@@ -277,7 +279,6 @@ def tp_cascade(
         Q -= mm(QV, Vt)
     if prefix >= L:
         rho_prefix[:] = rho
-    return out
 
 
 @njit(cache=True)
@@ -558,91 +559,178 @@ def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _block(work, start, rows, cols):  # pragma: no cover - compiled
-    """The ``(rows, cols)`` C-contiguous view of ``work[start:]`` and the next free index."""
-    stop = start + rows * cols
-    return work[start:stop].reshape((rows, cols)), stop
+def _pivoted_fast(M, n, r, shift, S, piv, M11, L):  # pragma: no cover - compiled
+    """The fast-path test of a PSD ``M`` of rank at most ``r < n``, and its factor.
+
+    Greedy diagonal pivoting picks ``r`` rows, ``piv[:r]``; True when the
+    principal submatrix ``M11 = M[piv, piv]`` minus ``shift I`` is positive
+    definite, and then ``L L^T = M11``. By Cauchy interlacing every non-zero
+    eigenvalue of ``M`` is then above ``shift`` too (its ``r`` largest are at
+    least those of ``M11``; rank ``<= r`` makes the others zero).
+    """
+    trace = 0.0
+    for i in range(n):
+        trace += M[i, i]
+    if not (_GRAM_MIN < trace < _GRAM_MAX):
+        return False
+    for i in range(n):
+        piv[i] = i
+        for j in range(n):
+            S[i, j] = M[i, j]
+        S[i, i] -= shift
+    for j in range(r):
+        best = j
+        for i in range(j + 1, n):
+            if S[i, i] > S[best, best]:
+                best = i
+        pivot = S[best, best]
+        if not pivot > 0.0:
+            return False
+        if best != j:
+            piv[j], piv[best] = piv[best], piv[j]
+            for q in range(n):
+                S[j, q], S[best, q] = S[best, q], S[j, q]
+            for q in range(n):
+                S[q, j], S[q, best] = S[q, best], S[q, j]
+        pivot = np.sqrt(pivot)
+        S[j, j] = pivot
+        for i in range(j + 1, n):
+            S[i, j] /= pivot
+        for i in range(j + 1, n):
+            c = S[i, j]
+            for q in range(j + 1, n):
+                S[i, q] -= c * S[q, j]
+    for i in range(r):
+        for j in range(r):
+            M11[i, j] = M[piv[i], piv[j]]
+    return _cholesky_into(M11, r, 0.0, L)
+
+
+@njit(cache=True)
+def _cho_solve_vec(L, m, x):  # pragma: no cover - compiled
+    """``x <- (L L^T)^{-1} x`` for the leading ``m x m`` lower-triangular block of ``L``."""
+    for i in range(m):
+        t = x[i]
+        for j in range(i):
+            t -= L[i, j] * x[j]
+        x[i] = t / L[i, i]
+    for i in range(m - 1, -1, -1):
+        t = x[i]
+        for j in range(i + 1, m):
+            t -= L[j, i] * x[j]
+        x[i] = t / L[i, i]
+
+
+@njit(cache=True)
+def _spectral_vec(Z, f, m, x, y):  # pragma: no cover - compiled
+    """``x <- V diag(f) V^T x``, the rows of ``Z`` the eigenvectors (``y``: workspace)."""
+    for j in range(m):
+        t = 0.0
+        for i in range(m):
+            t += Z[j, i] * x[i]
+        y[j] = f[j] * t
+    for i in range(m):
+        x[i] = 0.0
+    for j in range(m):
+        c = y[j]
+        for i in range(m):
+            x[i] += c * Z[j, i]
 
 
 @njit(cache=True)
 def icat_cascade(
-    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit
+    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit, out
 ):  # pragma: no cover - compiled
-    """The iCAT cascade (``ICAT._cascade_numpy``, same steps).
+    """The iCAT cascade (``ICAT._cascade_numpy``, same numbers, fewer operations).
 
-    ``T = Y^T U f(S) U^T A^{3/2}`` from the eigen decomposition
-    ``Y Y^T = U S U^T`` of ``Y = A^{1/2} X``; ``W = X T`` while ``Q = I``,
-    else ``W = X V f(S_2) V^T X^T A^2`` with ``M = X^T A X + eta (I-Q)^T (I-Q)
-    = V S_2 V^T``.
+    ``out``: the caller's array of ``2 n + L + 1`` entries, overwritten (see
+    the module docstring); an array passed in costs less than one returned.
 
-    Every matrix lives in a buffer allocated once per call (sized by the
-    largest level) and every product is a loop over its leading block: at
-    n = 6..30 an allocation or a BLAS call costs more than the arithmetic.
-    ``T`` is kept transposed (``Tt``, m x n) and eigenvectors as rows, so
-    that the inner loops run along contiguous rows. Where the fast path
-    holds for ``M``, ``W = H^T H A^2`` with ``H = L^{-1} X^T`` and
-    ``L L^T = M`` (one triangular solve).
+    Per level, on its active rows only (a row with activation 0 changes
+    nothing: its column of ``T`` and of ``W`` is zero):
+
+    - ``T^T = A^{3/2} G^{#f} Y`` with ``G = Y Y^T``, ``Y = A^{1/2} X``: a
+      Cholesky solve where the fast path holds for ``G``, else its eigen
+      decomposition ``G = U S U^T`` (m x m, not n x n).
+    - ``W`` only enters through ``u = W err = X M^{#f} X^T A^2 err``:
+      ``M^{#f}`` is applied to one vector (``W = X T`` while ``Q = I``). The
+      fast path for ``M`` has two forms. If ``rank(M)`` may be ``n``, a
+      Cholesky factorization of ``M - shift I``. Otherwise (the active rows
+      so far, which bound the rank, are fewer than ``n``: ``n - r`` eigenvalues
+      are exactly 0 and map to 0, or see nothing of ``X^T``) a pivoted one of
+      ``r`` steps (:func:`_pivoted_fast`); only where both fail, the n x n
+      eigen decomposition.
+    - After the last active level ``Q`` is not needed: neither ``T`` as a
+      matrix nor ``Q``'s update is computed there, ``T u`` is a product of
+      vectors.
+
+    Every matrix lives in one allocation made per call (sized by the largest
+    level) and every product is a loop over its leading block: at n = 6..30
+    an allocation or a BLAS call costs more than the arithmetic. ``T`` is
+    kept transposed (``Tt``, m x n) and eigenvectors as rows, so that the
+    inner loops run along contiguous rows.
 
     ``limit``: see :func:`tp_cascade`.
     """
     L = offsets.size - 1
-    out = np.zeros(2 * n + L + 1)
+    out[:] = 0.0
     rho = out[:n]
     rho_prefix = out[n : 2 * n]
     ranks = out[2 * n : 2 * n + L]
     out[-1] = _largest(J)
     if out[-1] > limit:
-        return out
+        return
     mmax = 1
+    final = -1  # the last level with an active row: Q is not needed after it
     for k in range(L):
         mmax = max(mmax, offsets[k + 1] - offsets[k])
+        for i in range(offsets[k], offsets[k + 1]):
+            if act[i] != 0.0:
+                final = k
+                break
     big = max(mmax, n)
-    # one allocation, carved into the matrices below (C-contiguous views)
-    work = np.empty(4 * mmax * n + 3 * mmax * mmax + 3 * n * n + 2 * n * mmax + big * big)
-    X, at = _block(work, 0, mmax, n)
-    Y, at = _block(work, at, mmax, n)
-    Tt, at = _block(work, at, mmax, n)
-    B, at = _block(work, at, mmax, n)
-    G, at = _block(work, at, mmax, mmax)
-    LG, at = _block(work, at, mmax, mmax)
-    W, at = _block(work, at, mmax, mmax)
-    Q, at = _block(work, at, n, n)
-    M, at = _block(work, at, n, n)
-    IQ, at = _block(work, at, n, n)
-    H, at = _block(work, at, n, mmax)
-    QT, at = _block(work, at, n, mmax)
-    Z, at = _block(work, at, big, big)
-    vectors = np.empty(3 * big + 3 * mmax + n)
-    d, at = _block(vectors, 0, 1, big)
-    e, at = _block(vectors, at, 1, big)
-    f, at = _block(vectors, at, 1, big)
-    a32, at = _block(vectors, at, 1, mmax)
-    err, at = _block(vectors, at, 1, mmax)
-    u, at = _block(vectors, at, 1, mmax)
-    v, at = _block(vectors, at, 1, n)
-    d, e, f, a32, err, u, v = d[0], e[0], f[0], a32[0], err[0], u[0], v[0]
+    # two allocations, their slices the matrices and vectors below (views
+    # along the first axis: no reshape call)
+    mats = np.empty((13, big, big))
+    X, Y, Tt, B = mats[0], mats[1], mats[2], mats[3]  # (m, n)
+    G, LG, ZG = mats[4], mats[5], mats[6]  # (m, m): Gram matrix, its factor, eigenvectors
+    Q, M, S, ZM, M11 = mats[7], mats[8], mats[9], mats[10], mats[11]  # (n, n)
+    QT = mats[12]  # (n, m)
+    vecs = np.empty((14, big))
+    dG, fG, d, e, f = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
+    a, a32, err, u, t, w = vecs[5], vecs[6], vecs[7], vecs[8], vecs[9], vecs[10]
+    x1, x2, v = vecs[11], vecs[12], vecs[13]
+    rows = np.empty(mmax, np.int64)
+    piv = np.empty(n, np.int64)
     for p in range(n):
         for q in range(n):
             Q[p, q] = 0.0
         Q[p, p] = 1.0
     identity = True
+    used = 0  # active rows of the levels so far: a bound on the rank of M
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
         r0 = offsets[k]
         m = offsets[k + 1] - r0
-        on = False
-        for i in range(m):
-            if act[r0 + i] != 0.0:
-                on = True
-        if not on:
-            continue
-        # X = J_k Q, Y = A^{1/2} X, scale = ||J_k||_F^2
-        scale = 0.0
+        # the active rows; rows with activation 0 change nothing
+        scale = 0.0  # ||J_k||_F^2, over every row
+        ma = 0
         for i in range(m):
             Ji = J[r0 + i]
             for q in range(n):
                 scale += Ji[q] * Ji[q]
+            if act[r0 + i] != 0.0:
+                rows[ma] = r0 + i
+                a[ma] = act[r0 + i]
+                ma += 1
+        if ma == 0:
+            continue
+        used += ma
+        last = k == final
+        # X = J_k Q, Y = A^{1/2} X, err = xdot - J_k rho, on the active rows
+        for i in range(ma):
+            Ji = J[rows[i]]
             if identity:
                 for q in range(n):
                     X[i, q] = Ji[q]
@@ -654,192 +742,241 @@ def icat_cascade(
                     if c != 0.0:
                         for q in range(n):
                             X[i, q] += c * Q[p, q]
-            ai = act[r0 + i]
-            sa = np.sqrt(ai)
-            a32[i] = ai * sa
+            s = xdot[rows[i]]
+            for q in range(n):
+                s -= Ji[q] * rho[q]
+            err[i] = s
+            sa = np.sqrt(a[i])
+            a32[i] = a[i] * sa
             for q in range(n):
                 Y[i, q] = sa * X[i, q]
-        for i in range(m):
+        for i in range(ma):
             for j in range(i + 1):
-                t = 0.0
+                s = 0.0
                 for q in range(n):
-                    t += Y[i, q] * Y[j, q]
-                G[i, j] = t
-                G[j, i] = t
+                    s += Y[i, q] * Y[j, q]
+                G[i, j] = s
+                G[j, i] = s
         tol = max(m, n) * _EPS * scale
         high = max(reg_threshold, _DAMPED_ZERO if damped else tol)
         trace = 0.0
-        for i in range(m):
+        for i in range(ma):
             trace += G[i, i]
         # Fast path: every eigenvalue of G above the map's threshold, where
-        # f(s) = 1 / s: T^T = A^{3/2} G^{-1} Y, a Cholesky solve.
-        if _gram_fast(G, m, max(high, ICAT_FAST_RATIO * trace), LG):
-            for i in range(m):
-                for q in range(n):
-                    t = Y[i, q]
-                    for j in range(i):
-                        t -= LG[i, j] * B[j, q]
-                    B[i, q] = t / LG[i, i]
-            for i in range(m - 1, -1, -1):
-                for q in range(n):
-                    t = B[i, q]
-                    for j in range(i + 1, m):
-                        t -= LG[j, i] * B[j, q]
-                    B[i, q] = t / LG[i, i]
-            for i in range(m):
-                for q in range(n):
-                    Tt[i, q] = a32[i] * B[i, q]
-            ranks[k] = m
+        # f(s) = 1 / s: G^{#f} = G^{-1}, a Cholesky solve.
+        gfast = _gram_fast(G, ma, max(high, ICAT_FAST_RATIO * trace), LG)
+        if gfast:
+            ranks[k] = ma
         else:
-            _eigh_psd(G, m, d, Z, e)  # rows of Z: U^T
-            _icat_map_into(d, m, damped, reg_threshold, reg_max, tol, f)
+            _eigh_psd(G, ma, dG, ZG, e)  # rows of ZG: U^T
+            _icat_map_into(dG, ma, damped, reg_threshold, reg_max, tol, fG)
             small = 0
-            for i in range(m):
-                if d[i] <= tol:
+            for i in range(ma):
+                if dG[i] <= tol:
                     small += 1
-            ranks[k] = m - small
-            # B = f(S) U^T Y, then T^T = A^{3/2} U B
-            for j in range(m):
-                for q in range(n):
-                    B[j, q] = 0.0
-                for i in range(m):
-                    c = Z[j, i]
+            ranks[k] = ma - small
+        if not last:
+            # T^T = A^{3/2} G^{#f} Y, needed for Q's update
+            if gfast:
+                for i in range(ma):
                     for q in range(n):
-                        B[j, q] += c * Y[i, q]
-                for q in range(n):
-                    B[j, q] *= f[j]
-            for i in range(m):
-                for q in range(n):
-                    Tt[i, q] = 0.0
-                for j in range(m):
-                    c = Z[j, i]
+                        s = Y[i, q]
+                        for j in range(i):
+                            s -= LG[i, j] * B[j, q]
+                        B[i, q] = s / LG[i, i]
+                for i in range(ma - 1, -1, -1):
                     for q in range(n):
-                        Tt[i, q] += c * B[j, q]
-                for q in range(n):
-                    Tt[i, q] *= a32[i]
-        if identity:
-            for i in range(m):
-                for j in range(m):
-                    t = 0.0
+                        s = B[i, q]
+                        for j in range(i + 1, ma):
+                            s -= LG[j, i] * B[j, q]
+                        B[i, q] = s / LG[i, i]
+                for i in range(ma):
                     for q in range(n):
-                        t += X[i, q] * Tt[j, q]
-                    W[i, j] = t
-        else:
-            # M = X^T A X + eta (I - Q)^T (I - Q), lower triangle mirrored
-            for p in range(n):
-                for q in range(n):
-                    IQ[p, q] = -Q[p, q]
-                IQ[p, p] += 1.0
-            for p in range(n):
-                for q in range(n):
-                    M[p, q] = 0.0
-            for r in range(n):
-                for p in range(n):
-                    c = IQ[r, p]
-                    if c != 0.0:
-                        for q in range(p + 1):
-                            M[p, q] += c * IQ[r, q]
-            for p in range(n):
-                for q in range(p + 1):
-                    M[p, q] *= eta
-            for i in range(m):
-                ai = act[r0 + i]
-                for p in range(n):
-                    c = ai * X[i, p]
-                    for q in range(p + 1):
-                        M[p, q] += c * X[i, q]
-            trace = 0.0
-            for p in range(n):
-                trace += M[p, p]
-                for q in range(p):
-                    M[q, p] = M[p, q]
-            # the same fast path for M (trace(M) >= s_max bounds its zero cut)
-            cut = _DAMPED_ZERO if damped else n * _EPS * max(scale, trace)
-            if _gram_fast(M, n, max(reg_threshold, cut, ICAT_FAST_RATIO * trace), Z):
-                # H = L^{-1} X^T (L = Z's lower triangle), W = H^T H A^2
-                for p in range(n):
-                    for i in range(m):
-                        t = X[i, p]
-                        for q in range(p):
-                            t -= Z[p, q] * H[q, i]
-                        H[p, i] = t / Z[p, p]
-                for i in range(m):
-                    for j in range(m):
-                        t = 0.0
-                        for p in range(n):
-                            t += H[p, i] * H[p, j]
-                        aj = act[r0 + j]
-                        W[i, j] = t * (aj * aj)
+                        Tt[i, q] = a32[i] * B[i, q]
             else:
-                _eigh_psd(M, n, d, Z, e)  # rows of Z: V^T
-                tol2 = n * _EPS * max(scale, d[n - 1])
-                _icat_map_into(d, n, damped, reg_threshold, reg_max, tol2, f)
-                # B = X V, W = B f(S_2) B^T A^2
-                for i in range(m):
-                    for p in range(n):
-                        t = 0.0
+                # B = f(S) U^T Y, then T^T = A^{3/2} U B
+                for j in range(ma):
+                    for q in range(n):
+                        B[j, q] = 0.0
+                    for i in range(ma):
+                        c = ZG[j, i]
                         for q in range(n):
-                            t += X[i, q] * Z[p, q]
-                        B[i, p] = t
-                for i in range(m):
-                    for j in range(m):
-                        t = 0.0
-                        for p in range(n):
-                            t += B[i, p] * f[p] * B[j, p]
-                        aj = act[r0 + j]
-                        W[i, j] = t * (aj * aj)
-        # error, u = W error, v = T u
-        for i in range(m):
-            t = xdot[r0 + i]
-            Ji = J[r0 + i]
-            for q in range(n):
-                t -= Ji[q] * rho[q]
-            err[i] = t
-        for i in range(m):
-            t = 0.0
-            for j in range(m):
-                t += W[i, j] * err[j]
-            u[i] = t
-        for q in range(n):
-            v[q] = 0.0
-        for j in range(m):
-            c = u[j]
-            for q in range(n):
-                v[q] += c * Tt[j, q]
+                            B[j, q] += c * Y[i, q]
+                    for q in range(n):
+                        B[j, q] *= fG[j]
+                for i in range(ma):
+                    for q in range(n):
+                        Tt[i, q] = 0.0
+                    for j in range(ma):
+                        c = ZG[j, i]
+                        for q in range(n):
+                            Tt[i, q] += c * B[j, q]
+                    for q in range(n):
+                        Tt[i, q] *= a32[i]
+        # u = W err
         if identity:
-            # rho += T u, Q = I - T X
+            # W = X T: u = X (T err)
+            if last:
+                for i in range(ma):
+                    t[i] = a32[i] * err[i]
+                _gram_apply(gfast, LG, ZG, fG, ma, t, w)
+                for q in range(n):
+                    s = 0.0
+                    for i in range(ma):
+                        s += Y[i, q] * t[i]
+                    x2[q] = s
+            else:
+                for q in range(n):
+                    s = 0.0
+                    for i in range(ma):
+                        s += Tt[i, q] * err[i]
+                    x2[q] = s
+        else:
+            # W = X M^{#f} X^T A^2, M = X^T A X + eta (I - Q)^T (I - Q)
+            for q in range(n):
+                x1[q] = 0.0
+            for i in range(ma):
+                c = a[i] * a[i] * err[i]
+                for q in range(n):
+                    x1[q] += c * X[i, q]
+            _build_m(X, a, ma, Q, n, eta, S, M)
+            _m_apply(M, n, x1, x2, eta, ma, used, scale, damped, reg_threshold, reg_max,
+                     S, piv, M11, ZM, d, e, f)
+        for i in range(ma):
+            s = 0.0
+            for q in range(n):
+                s += X[i, q] * x2[q]
+            u[i] = s
+        # v = T u
+        if last:
+            for i in range(ma):
+                t[i] = a32[i] * u[i]
+            _gram_apply(gfast, LG, ZG, fG, ma, t, w)
+            for q in range(n):
+                s = 0.0
+                for i in range(ma):
+                    s += Y[i, q] * t[i]
+                v[q] = s
+        else:
+            for q in range(n):
+                v[q] = 0.0
+            for j in range(ma):
+                c = u[j]
+                for q in range(n):
+                    v[q] += c * Tt[j, q]
+        if identity:
             for q in range(n):
                 rho[q] += v[q]
-            for p in range(n):
-                for q in range(n):
-                    Q[p, q] = 0.0
-                Q[p, p] = 1.0
-            for j in range(m):
-                for p in range(n):
-                    c = Tt[j, p]
-                    if c != 0.0:
-                        for q in range(n):
-                            Q[p, q] -= c * X[j, q]
         else:
-            # rho += Q T u, Q -= (Q T) X
             for p in range(n):
-                t = 0.0
+                s = 0.0
                 for q in range(n):
-                    t += Q[p, q] * v[q]
-                rho[p] += t
-            for p in range(n):
-                for j in range(m):
-                    t = 0.0
+                    s += Q[p, q] * v[q]
+                rho[p] += s
+        if not last:
+            if identity:
+                # Q = I - T X
+                for p in range(n):
                     for q in range(n):
-                        t += Q[p, q] * Tt[j, q]
-                    QT[p, j] = t
-            for p in range(n):
-                for j in range(m):
-                    c = QT[p, j]
-                    if c != 0.0:
+                        Q[p, q] = 0.0
+                    Q[p, p] = 1.0
+                for j in range(ma):
+                    for p in range(n):
+                        c = Tt[j, p]
+                        if c != 0.0:
+                            for q in range(n):
+                                Q[p, q] -= c * X[j, q]
+            else:
+                # Q -= (Q T) X
+                for p in range(n):
+                    for j in range(ma):
+                        s = 0.0
                         for q in range(n):
-                            Q[p, q] -= c * X[j, q]
+                            s += Q[p, q] * Tt[j, q]
+                        QT[p, j] = s
+                for p in range(n):
+                    for j in range(ma):
+                        c = QT[p, j]
+                        if c != 0.0:
+                            for q in range(n):
+                                Q[p, q] -= c * X[j, q]
         identity = False
     if prefix >= L:
         rho_prefix[:] = rho
-    return out
+
+
+@njit(cache=True)
+def _gram_apply(fast, LG, ZG, fG, m, x, y):  # pragma: no cover - compiled
+    """``x <- G^{#f} x``: the Cholesky solve on the fast path, else the spectral map."""
+    if fast:
+        _cho_solve_vec(LG, m, x)
+    else:
+        _spectral_vec(ZG, fG, m, x, y)
+
+
+@njit(cache=True)
+def _build_m(X, a, m, Q, n, eta, IQ, M):  # pragma: no cover - compiled
+    """``M = X^T A X + eta (I - Q)^T (I - Q)`` (lower triangle computed, mirrored)."""
+    for p in range(n):
+        for q in range(n):
+            IQ[p, q] = -Q[p, q]
+        IQ[p, p] += 1.0
+    for p in range(n):
+        for q in range(n):
+            M[p, q] = 0.0
+    if eta != 0.0:
+        for r in range(n):
+            for p in range(n):
+                c = IQ[r, p]
+                if c != 0.0:
+                    for q in range(p + 1):
+                        M[p, q] += c * IQ[r, q]
+        for p in range(n):
+            for q in range(p + 1):
+                M[p, q] *= eta
+    for i in range(m):
+        ai = a[i]
+        for p in range(n):
+            c = ai * X[i, p]
+            for q in range(p + 1):
+                M[p, q] += c * X[i, q]
+    for p in range(n):
+        for q in range(p):
+            M[q, p] = M[p, q]
+
+
+@njit(cache=True)
+def _m_apply(
+    M, n, x1, x2, eta, ma, used, scale, damped, reg_threshold, reg_max, S, piv, M11, ZM, d, e, f
+):  # pragma: no cover - compiled
+    """``x2 = M^{#f} x1`` on the part of ``x1`` in ``range(M)`` (all of it, for iCAT's ``x1``)."""
+    trace = 0.0
+    for p in range(n):
+        trace += M[p, p]
+    cut = _DAMPED_ZERO if damped else n * _EPS * max(scale, trace)
+    shift = max(reg_threshold, cut, ICAT_FAST_RATIO * trace)
+    # rank(M) <= the active rows so far (eta > 0) or of this level (eta = 0)
+    rank = used if eta != 0.0 else ma
+    if rank >= n:
+        if _gram_fast(M, n, shift, ZM):
+            for q in range(n):
+                x2[q] = x1[q]
+            _cho_solve_vec(ZM, n, x2)
+            return
+    elif _pivoted_fast(M, n, rank, shift, S, piv, M11, ZM):
+        # x1 in range(M): x2 = [M11^{-1} x1[piv]; 0] solves M x2 = x1, and
+        # X x2 (all that is used) does not see the null space of M
+        for i in range(rank):
+            d[i] = x1[piv[i]]
+        _cho_solve_vec(ZM, rank, d)
+        for q in range(n):
+            x2[q] = 0.0
+        for i in range(rank):
+            x2[piv[i]] = d[i]
+        return
+    _eigh_psd(M, n, d, ZM, e)  # rows of ZM: V^T
+    tol2 = n * _EPS * max(scale, d[n - 1])
+    _icat_map_into(d, n, damped, reg_threshold, reg_max, tol2, f)
+    for q in range(n):
+        x2[q] = x1[q]
+    _spectral_vec(ZM, f, n, x2, e)
