@@ -157,6 +157,62 @@ def test_compiled_loop_equals_numpy_loop(name, options, floor, sensitive):
     assert nonzero > 0.8 * len(compared)  # the stacks are not trivially zero
 
 
+def structured_stacks(count=300):
+    """Stacks aimed at the iCAT kernel's shortcuts, each against the numpy loop.
+
+    Full activations while the rows so far are fewer than ``n`` (``M`` of
+    rank below ``n``: the pivoted fast path), activations exactly 0 and 1
+    mixed in a level, a level repeating a higher level's row (its rank
+    drops), trailing levels with every activation 0 (the last active level
+    is not the last level) and the closing minimum-velocity level.
+    """
+    rng = np.random.default_rng(2718)
+    out = []
+    for _ in range(count):
+        n = int(rng.choice([6, 9, 13]))
+        levels = []
+        used = 0
+        while used < n + 2:
+            m = int(rng.integers(1, 4))
+            J = rng.standard_normal((m, n))
+            kind = int(rng.integers(0, 4))
+            if kind == 1 and levels:  # repeat a row of a higher level: rank drops
+                J[0] = levels[int(rng.integers(0, len(levels)))].J[0] * rng.uniform(0.5, 2.0)
+            a = np.ones(m)
+            if kind == 2:
+                a = rng.choice([0.0, 1.0], m)
+            elif kind == 3:
+                a = np.where(rng.uniform(size=m) < 0.3, 0.0, rng.uniform(0.05, 1.0, m))
+            levels.append(Level(J, rng.uniform(-1, 1, m), activation=a))
+            used += m
+        if rng.uniform() < 0.3:  # trailing levels that are off
+            levels += [Level(rng.standard_normal((2, n)), np.ones(2), activation=np.zeros(2))]
+        if rng.uniform() < 0.6:
+            levels = tpqp.with_minimum_velocity(levels)
+        out.append(levels)
+    return out
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"reg_form": "additive", "eta": 1e-3}, {"reg_threshold": 0.5, "reg_max": 0.2}],
+    ids=["damped", "additive", "wide-threshold"],
+)
+def test_icat_kernel_shortcuts_equal_numpy_loop(options):
+    fast = backend("icat", "numba", options)
+    ref = backend("icat", "numpy", options)
+    rng = np.random.default_rng(1)
+    for levels in structured_stacks():
+        n = levels[0].n
+        packed = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
+        prefix = int(rng.integers(0, len(levels) + 1))
+        y, yp, ranks = fast._cascade_numba(*packed, n, prefix)
+        y_ref, yp_ref, ranks_ref = ref._cascade_numpy(*packed, n, prefix)
+        assert np.abs(y - y_ref).max() <= 1e-10 * max(1.0, float(np.abs(y_ref).max()))
+        assert np.abs(yp - yp_ref).max() <= 1e-10 * max(1.0, float(np.abs(yp_ref).max()))
+        np.testing.assert_array_equal(ranks, ranks_ref)
+
+
 @pytest.mark.parametrize("name", ["tp", "icat"])
 def test_compiled_and_numpy_backends_agree_with_hard_boxes(name):
     rng = np.random.default_rng(27)

@@ -108,7 +108,8 @@ class AnalyticCascade(Backend):
             :mod:`tpqp.kernels.analytic`, compiled or loaded from its cache on
             first use, see :meth:`warmup`) or ``"numpy"`` (the readable
             reference; the kernel follows it step by step and adds a Cholesky
-            fast path on well-conditioned levels, same answers to ~1e-12).
+            fast path on well-conditioned levels, and for iCAT skips what the
+            answer does not need, same answers to ~1e-12).
         hard_tol: relative tolerance of the post-solve check of hard levels:
             row ``i`` may be violated by at most
             ``hard_tol * max(1, |b_i|, ||J_i|| ||ydot||)``, ``b_i`` its
