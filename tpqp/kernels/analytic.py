@@ -840,8 +840,26 @@ def icat_cascade(
                 for q in range(n):
                     x1[q] += c * X[i, q]
             _build_m(X, a, ma, Q, n, eta, S, M)
-            _m_apply(M, n, x1, x2, eta, ma, used, scale, damped, reg_threshold, reg_max,
-                     S, piv, M11, ZM, d, e, f)
+            _m_apply(
+                M,
+                n,
+                x1,
+                x2,
+                eta,
+                ma,
+                used,
+                scale,
+                damped,
+                reg_threshold,
+                reg_max,
+                S,
+                piv,
+                M11,
+                ZM,
+                d,
+                e,
+                f,
+            )
         for i in range(ma):
             s = 0.0
             for q in range(n):
