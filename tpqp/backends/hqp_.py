@@ -68,17 +68,53 @@ from .registry import Backend, BackendSpec, register_backend
 
 
 class _Held:
-    """Held inequality rows ``lo <= G ydot <= hi`` (growing, level by level)."""
+    """Held inequality rows ``lo <= G ydot <= hi`` (growing, level by level).
 
-    def __init__(self, n: int) -> None:
-        self.G = np.zeros((0, n))
-        self.lo = np.zeros(0)
-        self.hi = np.zeros(0)
+    The rows live in buffers of ``capacity`` rows (grown when full), the first
+    :attr:`count` in use, so that the compiled steps (``compiled=True``:
+    :mod:`tpqp.kernels.steps`) append to them in place; the numpy methods
+    below are their reference.
+    """
+
+    def __init__(self, n: int, capacity: int = 0, compiled: bool = False) -> None:
+        self.buffers = (np.zeros((capacity, n)), np.zeros(capacity), np.zeros(capacity))
+        self.count = 0
+        self.steps: Any = None
+        if compiled:
+            from ..kernels import steps
+
+            self.steps = steps
+
+    @property
+    def G(self) -> np.ndarray:
+        return self.buffers[0][: self.count]
+
+    @property
+    def lo(self) -> np.ndarray:
+        return self.buffers[1][: self.count]
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.buffers[2][: self.count]
+
+    def reserve(self, rows: int) -> None:
+        """Make room for ``rows`` more rows."""
+        G, lo, hi = self.buffers
+        need = self.count + rows
+        if need > G.shape[0]:
+            size = max(need, 2 * G.shape[0])
+            grown = (np.zeros((size, G.shape[1])), np.zeros(size), np.zeros(size))
+            for new, old in zip(grown, self.buffers, strict=True):
+                new[: self.count] = old[: self.count]
+            self.buffers = grown
 
     def add(self, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        self.G = np.vstack([self.G, G])
-        self.lo = np.concatenate([self.lo, lo])
-        self.hi = np.concatenate([self.hi, hi])
+        self.reserve(G.shape[0])
+        end = self.count + G.shape[0]
+        self.buffers[0][self.count : end] = G
+        self.buffers[1][self.count : end] = lo
+        self.buffers[2][self.count : end] = hi
+        self.count = end
 
     def include(self, y: np.ndarray, margin: float) -> None:
         """Widen the bounds so that ``y`` satisfies them with ``margin``.
@@ -90,20 +126,29 @@ class _Held:
         higher level worsened by solver accuracy, is what :func:`tpqp.certify`
         measures.
         """
-        if self.lo.size:
+        if self.steps is not None:
+            self.steps.held_include(*self.buffers, self.count, y, float(margin))
+        elif self.count:
             Gy = self.G @ y
             np.minimum(self.lo, Gy - margin, out=self.lo)
             np.maximum(self.hi, Gy + margin, out=self.hi)
 
     def holds(self, y: np.ndarray, slack: float = 0.0) -> bool:
         """Every held row holds at ``y``, within ``slack``."""
-        if not self.lo.size:
+        if not self.count:
             return True
+        if self.steps is not None:
+            return bool(self.steps.held_holds(*self.buffers, self.count, y, float(slack)))
         Gy = self.G @ y
         return bool(((Gy >= self.lo - slack) & (Gy <= self.hi + slack)).all())
 
-    def in_subspace(self, y: np.ndarray, Z: np.ndarray, row_tol: float):
+    def in_subspace(
+        self, y: np.ndarray, Z: np.ndarray, row_tol: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Held rows in ``z`` coordinates: ``lo - G y <= (G Z) z <= hi - G y``."""
+        if self.steps is not None:
+            Z = np.ascontiguousarray(Z)
+            return self.steps.held_in_subspace(*self.buffers, self.count, y, Z, float(row_tol))
         C = self.G @ Z
         Gy = self.G @ y
         # rows that Z makes constant are satisfied at y by construction: drop them
@@ -256,6 +301,153 @@ def minimum_norm_qp(y: np.ndarray, Z: np.ndarray, held: _Held) -> LevelQP:
     C, lo, hi = held.in_subspace(y, Z, 1e-12)
     r = Z.shape[1]
     return LevelQP(np.eye(r), Z.T @ y, C, lo, hi, np.zeros(r), y, Z, None, int(C.shape[0]))
+
+
+@dataclass
+class LevelStep:
+    """One level of the cascade up to its QP solver call (see :func:`prepare_level`).
+
+    Attributes:
+        path: ``"empty"`` (no row constrains anything), ``"closed-form"``,
+            ``"satisfied"``, ``"no freedom"``, or ``"qp"``: :attr:`qp` to solve.
+        rank: rank of the equality rows in the free subspace.
+        row_tol: rank tolerance of the level's rows.
+        Vt: right singular vectors of the equality rows in the free subspace,
+            shape (r, r), or None when there are none (rank 0).
+        Je, be: the scaled equality rows, shape (m_E, n), and their values.
+        Ji, li, ui: the scaled inequality rows, shape (m_I, n), and their bounds.
+        y_new: the point a closed-form path reaches (the current point on
+            ``"satisfied"``, ``"no freedom"`` and ``"empty"``), None on ``"qp"``.
+        qp: the level QP on ``"qp"``, else None.
+    """
+
+    path: str
+    rank: int
+    row_tol: float
+    Vt: np.ndarray | None
+    Je: np.ndarray
+    be: np.ndarray
+    Ji: np.ndarray
+    li: np.ndarray
+    ui: np.ndarray
+    y_new: np.ndarray | None
+    qp: LevelQP | None
+
+
+def prepare_level(
+    k: int,
+    level: Level,
+    y: np.ndarray,
+    Z: np.ndarray,
+    held: _Held,
+    rtol: float,
+    weighted: bool,
+    regularization: float,
+    kernel: str = "numpy",
+) -> LevelStep:
+    """Level ``k`` of the cascade up to its QP solver call: rows, SVD, closed form or QP.
+
+    The rows that constrain anything, scaled (:func:`select_rows`); the SVD
+    of the (weighted) equality rows in the free subspace ``Z``; the closed
+    forms: a level without inequality rows takes the least-squares step if it
+    keeps every held row, a level of inequality rows that ``y`` satisfies
+    stays at ``y``, a level without freedom left stays at ``y``; otherwise its
+    QP (:func:`build_level_qp`).
+
+    Args:
+        k: index of the level in the hierarchy.
+        level: the level.
+        y: current point, shape (n,).
+        Z: free subspace, shape (n, r).
+        held: the held rows of the higher levels (compiled buffers with
+            ``kernel="numba"``).
+        rtol: rank tolerance relative to the level's scaled Frobenius norm.
+        weighted: weight each row's cost by its activation.
+        regularization: ``epsilon``, the weight of ``||z||^2`` in the QP.
+        kernel: ``"numpy"`` (this function, the reference) or ``"numba"``
+            (:func:`tpqp.kernels.steps.prepare_level`, the same step compiled).
+    """
+    if kernel == "numba":
+        return _prepare_compiled(k, level, y, Z, held, rtol, weighted, regularization)
+    n = y.shape[0]
+    rows = select_rows(level, rtol)
+    if rows is None:
+        none = np.zeros((0, n))
+        return LevelStep("empty", 0, 0.0, None, none, np.zeros(0), none, np.zeros(0),
+                         np.zeros(0), y, None)  # fmt: skip
+    r = Z.shape[1]
+    eq, ineq = rows.eq, ~rows.eq
+    weights = rows.a if weighted else None
+    Je, be = rows.J[eq], rows.lo[eq]
+    Ji, li, ui = rows.J[ineq], rows.lo[ineq], rows.hi[ineq]
+    Ae = Je @ Z
+    bw = be - Je @ y
+    if weights is not None:
+        we = weights[eq]
+        Aw, bw = we[:, None] * Ae, we * bw
+    else:
+        Aw = Ae
+    # SVD of the (weighted) equality rows in the free subspace: it gives the
+    # closed-form step and, afterwards, the null space that fixes them
+    Vt = None
+    rank = 0
+    if Ae.shape[0] and r:
+        U, s, Vt = np.linalg.svd(Aw, full_matrices=True)
+        rank = int((s > rows.row_tol).sum())
+    path, y_new = "qp", None
+    if not ineq.any() and r:
+        assert Vt is not None
+        z = Vt[:rank].T @ ((U[:, :rank].T @ bw) / s[:rank])
+        candidate = y + Z @ z
+        if held.holds(candidate):
+            path, y_new = "closed-form", candidate
+    elif not eq.any():
+        Jy = Ji @ y
+        if ((Jy >= li) & (Jy <= ui)).all():
+            path, y_new = "satisfied", y
+    if y_new is None and r == 0:
+        path, y_new = "no freedom", y
+    qp = None
+    if y_new is None:
+        wi = weights[ineq] if weights is not None else None
+        qp = build_level_qp(k, y, Z, held, Aw, bw, Ji, li, ui, wi, rows.row_tol, regularization)
+    return LevelStep(path, rank, rows.row_tol, Vt, Je, be, Ji, li, ui, y_new, qp)
+
+
+#: no equality rows (the compiled fix takes an array)
+_NO_ROWS = np.zeros((0, 0))
+#: path codes of :func:`tpqp.kernels.steps.prepare_level`
+_PATHS = {1: "empty", 2: "closed-form", 3: "satisfied", 4: "no freedom", 5: "qp"}
+
+
+def _prepare_compiled(
+    k: int,
+    level: Level,
+    y: np.ndarray,
+    Z: np.ndarray,
+    held: _Held,
+    rtol: float,
+    weighted: bool,
+    regularization: float,
+) -> LevelStep:
+    """:func:`prepare_level` in one compiled call (``kernel="numba"``)."""
+    from ..kernels import steps
+
+    G, hlo, hhi = held.buffers
+    (code, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo, hi, x0, nc) = (
+        steps.prepare_level(
+            level.J, level.lower, level.upper, level.activation, bool(level.hard), float(rtol),
+            bool(weighted), float(regularization), y, np.ascontiguousarray(Z), G, hlo, hhi,
+            held.count,
+        )
+    )  # fmt: skip
+    path = _PATHS[int(code)]
+    qp = None
+    if path == "qp":
+        qp = LevelQP(H, f, C, lo, hi, x0, y, Z, level=k, held=int(nc))
+        y_new = None
+    return LevelStep(path, int(rank), float(row_tol), Vt if rank else None, Je, be, Ji, li, ui,
+                     y_new, qp)  # fmt: skip
 
 
 class HierarchicalQP(Backend):
@@ -593,23 +785,28 @@ class HierarchicalQP(Backend):
         )
 
     def _solve_python(self, levels: Sequence[Level], n: int) -> Solution:
-        """The cascade in Python, level by level (the reference of the compiled one)."""
+        """The cascade in Python, level by level (the reference of the compiled one).
+
+        With ``kernel="numba"`` each level's glue around its QP solver call is
+        compiled (:mod:`tpqp.kernels.steps`: one call before the solver, one
+        after); the logic here (solver per level, retries, deadline, statuses)
+        is the same for both kernels.
+        """
+        compiled = self.kernel == "numba"
+        if compiled:
+            self._kernel_steps()
         order = [k for k, lv in enumerate(levels) if lv.hard]
         order += [k for k, lv in enumerate(levels) if not lv.hard]
         state = _Cascade(
             y=np.zeros(n),
             Z=np.eye(n),
-            held=_Held(n),
+            held=_Held(n, sum(lv.m for lv in levels), compiled),
             order=order,
             ranks=[None] * len(levels),
             paths=[""] * len(levels),
         )
         for k in order:
-            rows = select_rows(levels[k], self.rtol)
-            if rows is None:
-                state.ranks[k], state.paths[k] = 0, "empty"
-                continue
-            failed = self._solve_level(state, k, levels[k], rows)
+            failed = self._solve_level(state, k, levels[k])
             if failed is not None:
                 return failed
         failed = self._minimum_norm(state)
@@ -624,6 +821,32 @@ class HierarchicalQP(Backend):
             qp_calls=state.qp_calls,
             extras={**self._extras(state), "regularization": self.regularization},
         )
+
+    def _kernel_steps(self) -> Any:
+        """The compiled steps, compiled (or loaded from numba's cache) on first use."""
+        steps = getattr(self, "_steps", None)
+        if steps is None:
+            ready = time.perf_counter()
+            from ..kernels import steps
+
+            # every kind of step on a 2-variable hierarchy: a hard box (satisfied),
+            # an equality row (closed form), a band (its QP), each fixed
+            levels = [
+                Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], hard=True),
+                Level(np.array([[1.0, 1.0]]), [0.5]),
+                Level(np.array([[1.0, -1.0]]), lower=[0.5], upper=[0.7]),
+            ]
+            y, Z, held = np.zeros(2), np.eye(2), _Held(2, 4, compiled=True)
+            for k, level in enumerate(levels):
+                step = prepare_level(k, level, y, Z, held, 1e-10, False, 1e-10, "numba")
+                y_new = y if step.y_new is None else step.y_new
+                Z = self._fix_compiled(Z, held, step, y_new, True)[0]
+            held.include(y, 0.0)
+            held.in_subspace(y, Z, 1e-12)
+            self._steps = steps
+            # set-up, not the solve's time (outside a solve there is no deadline yet)
+            self._deadline = getattr(self, "_deadline", 0.0) + time.perf_counter() - ready
+        return self._steps
 
     def _extras(self, state: _Cascade) -> dict[str, Any]:
         return {
@@ -652,86 +875,40 @@ class HierarchicalQP(Backend):
             extras=self._extras(state),
         )
 
-    def _solve_level(
-        self, state: _Cascade, k: int, level: Level, rows: _LevelRows
-    ) -> Solution | None:
+    def _solve_level(self, state: _Cascade, k: int, level: Level) -> Solution | None:
         """Solve level ``k`` (closed form or QP), fix it; a failure or None."""
-        y, Z = state.y, state.Z
-        r = Z.shape[1]
-        eq, ineq = rows.eq, ~rows.eq
-        weights = rows.a if self.weighted else None
-        Je, be = rows.J[eq], rows.lo[eq]
-        Ji, li, ui = rows.J[ineq], rows.lo[ineq], rows.hi[ineq]
-        Ae = Je @ Z
-        bw = be - Je @ y
-        if weights is not None:
-            we = weights[eq]
-            Aw, bw = we[:, None] * Ae, we * bw
-        else:
-            Aw = Ae
-        # SVD of the (weighted) equality rows in the free subspace: it gives the
-        # closed-form step and, afterwards, the null space that fixes them
-        Vt = None
-        rank = 0
-        if Ae.shape[0] and r:
-            U, s, Vt = np.linalg.svd(Aw, full_matrices=True)
-            rank = int((s > rows.row_tol).sum())
-        state.ranks[k] = rank
+        step = prepare_level(
+            k, level, state.y, state.Z, state.held, self.rtol, self.weighted,
+            self.regularization, self.kernel,
+        )  # fmt: skip
+        state.ranks[k], state.paths[k] = step.rank, step.path
+        if step.path == "empty":
+            return None
         solver = self._solver_for(k, level)
-        y_new = None
-        if not ineq.any() and r:
-            assert Vt is not None
-            z = Vt[:rank].T @ ((U[:, :rank].T @ bw) / s[:rank])
-            candidate = y + Z @ z
-            if state.held.holds(candidate):
-                y_new, state.paths[k] = candidate, "closed-form"
-        elif not eq.any():
-            Jy = Ji @ y
-            if ((Jy >= li) & (Jy <= ui)).all():
-                y_new, state.paths[k] = y, "satisfied"
-        if y_new is None and r == 0:
-            y_new, state.paths[k] = y, "no freedom"
         exact = True  # closed forms are exact; a QP answer is exact once polished
-        if y_new is None:
-            wi = weights[ineq] if weights is not None else None
-            qp = build_level_qp(
-                k, y, Z, state.held, Aw, bw, Ji, li, ui, wi, rows.row_tol, self.regularization
-            )
-            x, path, failed = self._solve_qp(state, k, solver, qp)
+        if step.qp is not None:
+            x, path, failed = self._solve_qp(state, k, solver, step.qp)
             state.paths[k] = path
             if failed is not None:
                 return failed
             assert x is not None
-            y_new = qp.ydot(x)
+            y_new = step.qp.ydot(x)
             exact = self.polish
-        self._fix_level(state, Ji, li, ui, y_new, rank, Vt, rows.row_tol, exact)
-        if level.hard:
-            slack = _violation(Ji @ y_new, li, ui)
-            eq_residual = float(np.linalg.norm(Je @ y_new - be)) if eq.any() else 0.0
-            if max(slack, eq_residual) > self.profile.certify_tol:
-                return self._failure(  # y is still the last good answer
-                    state,
-                    k,
-                    solver,
-                    Status.INFEASIBLE,
-                    f"hard level violated by {max(slack, eq_residual):.3g}",
-                )
+        else:
+            assert step.y_new is not None
+            y_new = step.y_new
+        violation = self._fix_level(state, step, y_new, exact)
+        if level.hard and violation > self.profile.certify_tol:
+            return self._failure(  # y is still the last good answer
+                state, k, solver, Status.INFEASIBLE, f"hard level violated by {violation:.3g}"
+            )
         state.y = y_new
         return None
 
     def _fix_level(
-        self,
-        state: _Cascade,
-        Ji: np.ndarray,
-        li: np.ndarray,
-        ui: np.ndarray,
-        y_new: np.ndarray,
-        rank: int,
-        Vt: np.ndarray | None,
-        row_tol: float,
-        exact: bool,
-    ) -> None:
-        """Fix a solved level at its optimum, for every lower level.
+        self, state: _Cascade, step: LevelStep, y_new: np.ndarray, exact: bool
+    ) -> float:
+        """Fix a solved level at its optimum, for every lower level; its violation at ``y_new``.
 
         Equality rows by the null space; inequality rows at their optimal
         slack: a violated row (``w != 0``) stays exactly where it is at every
@@ -742,11 +919,20 @@ class HierarchicalQP(Backend):
         row is violated when its slack exceeds round-off,
         ``1e-9 (1 + ||J_i||_1 ||y||_inf)``; on an unpolished answer when it
         exceeds ``10 tol``, so that solver round-off cannot fix a satisfied row.
+
+        Returns the level's violation at ``y_new``, the larger of the norms of
+        the inequality slack and the equality residual (a hard level's check).
+        With ``kernel="numba"``: :func:`tpqp.kernels.steps.fix_level`.
         """
-        if rank and Vt is not None:
-            state.Z = state.Z @ Vt[rank:].T
+        if self.kernel == "numba":
+            state.Z, violation = self._fix_compiled(state.Z, state.held, step, y_new, exact)
+            return violation
+        Ji, li, ui, Je, be = step.Ji, step.li, step.ui, step.Je, step.be
+        if step.rank and step.Vt is not None:
+            state.Z = state.Z @ step.Vt[step.rank :].T
+        eq_residual = float(np.linalg.norm(Je @ y_new - be)) if Je.shape[0] else 0.0
         if not Ji.shape[0]:
-            return
+            return eq_residual
         Jy = Ji @ y_new
         w = Jy - np.clip(Jy, li, ui)
         if exact:
@@ -757,11 +943,27 @@ class HierarchicalQP(Backend):
         Z = state.Z
         if violated.any() and Z.shape[1]:
             _, sv, Vtv = np.linalg.svd(Ji[violated] @ Z, full_matrices=True)
-            state.Z = Z @ Vtv[int((sv > row_tol).sum()) :].T
+            state.Z = Z @ Vtv[int((sv > step.row_tol).sum()) :].T
         kept = ~violated
         if kept.any():
             margin = self.hold_margin
             state.held.add(Ji[kept], li[kept] - margin, ui[kept] + margin)
+        return max(_violation(Jy, li, ui), eq_residual)
+
+    def _fix_compiled(
+        self, Z: np.ndarray, held: _Held, step: LevelStep, y_new: np.ndarray, exact: bool
+    ) -> tuple[np.ndarray, float]:
+        """:meth:`_fix_level` in one compiled call: the new ``Z`` and the violation."""
+        from ..kernels import steps
+
+        held.reserve(step.Ji.shape[0])
+        Vt = _NO_ROWS if step.Vt is None else step.Vt
+        Z, held.count, violation = steps.fix_level(
+            Z, Vt, step.rank, step.Je, step.be, step.Ji, step.li, step.ui, y_new, bool(exact),
+            float(self.fix_threshold), float(step.row_tol), *held.buffers, held.count,
+            float(self.hold_margin),
+        )  # fmt: skip
+        return Z, float(violation)
 
     def _minimum_norm(self, state: _Cascade) -> Solution | None:
         """The remaining freedom minimizes ``||ydot||^2``; a failure or None."""

@@ -1,0 +1,309 @@
+"""Compiled steps of the Python hierarchical-QP cascade (numba, ``cache=True``).
+
+The ``hqp-<solver>`` backends other than the exact compiled path run the
+cascade of :class:`tpqp.backends.hqp_.HierarchicalQP` in Python, one QP
+solver call per level. Around each call the cascade does a level's glue:
+select and scale the rows, split equalities from inequalities, the SVD of
+the equality rows in the free subspace, the closed-form steps, the level
+QP's assembly, then, once the level is solved, the fix decision (violated
+inequality rows into the null space, satisfied ones held) and the null-space
+update. With ``kernel="numba"`` that glue is two compiled calls per level:
+
+- :func:`prepare_level`: everything before the QP solver (the path the level
+  takes, its rank, the closed-form point or the arrays of its
+  :class:`~tpqp.kernels.levelqp.LevelQP`);
+- :func:`fix_level`: everything after it (the new free subspace, the held
+  rows appended in place, the level's violation for the hard-level check).
+
+plus the held-row checks :func:`held_holds`, :func:`held_include` and
+:func:`held_in_subspace`. The numpy functions of ``tpqp/backends/hqp_.py``
+(``select_rows``, ``prepare_level``, ``build_level_qp``, ``_Held`` and
+``HierarchicalQP._fix_level``) are the reference of these, ``kernel="numpy"``,
+and the tests cross-check them step by step and solve by solve.
+
+Held rows live in preallocated buffers ``G`` (capacity, n), ``hlo``, ``hhi``
+of which the first ``nh`` rows are in use. Importing this module imports
+numba; ``import tpqp`` never imports it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .cascade import (
+    PATH_CLOSED,
+    PATH_EMPTY,
+    PATH_NO_FREEDOM,
+    PATH_QP,
+    PATH_SATISFIED,
+    _frobenius,
+    _held_holds,
+    _held_in_subspace,
+    _row_norms,
+)
+
+__all__ = [
+    "PATH_CLOSED",
+    "PATH_EMPTY",
+    "PATH_NO_FREEDOM",
+    "PATH_QP",
+    "PATH_SATISFIED",
+    "fix_level",
+    "held_holds",
+    "held_in_subspace",
+    "held_include",
+    "prepare_level",
+]
+
+#: ``held_holds(G, hlo, hhi, nh, y, slack)``: every held row holds at ``y`` within ``slack``
+held_holds = _held_holds
+#: ``held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)``: the held rows in ``z``,
+#: ``(G Z, lo - G y, hi - G y)`` with the rows ``Z`` makes constant dropped
+held_in_subspace = _held_in_subspace
+
+
+@njit(cache=True)
+def held_include(G, hlo, hhi, nh, y, margin):
+    """Widen the first ``nh`` held bounds in place so that ``y`` satisfies them with ``margin``."""
+    n = y.shape[0]
+    for i in range(nh):
+        v = 0.0
+        for j in range(n):
+            v += G[i, j] * y[j]
+        hlo[i] = min(hlo[i], v - margin)
+        hhi[i] = max(hhi[i], v + margin)
+
+
+@njit(cache=True)
+def prepare_level(
+    J, lower, upper, activation, hard, rtol, weighted, regularization, y, Z, G, hlo, hhi, nh
+):  # fmt: skip
+    """One level of the cascade up to its QP solver call.
+
+    Args:
+        J: the level's rows, shape (m, n).
+        lower: their lower bounds, shape (m,) (``-inf`` allowed).
+        upper: their upper bounds, shape (m,) (``+inf`` allowed).
+        activation: their activations, shape (m,).
+        hard: whether the level is hard (rows scaled one by one, not by the
+            largest row norm).
+        rtol: rank tolerance relative to the scaled rows' Frobenius norm.
+        weighted: weight each row's cost by its activation.
+        regularization: ``epsilon``, the weight of ``||z||^2`` in the level QP.
+        y: current point, shape (n,).
+        Z: free subspace, shape (n, r), C-contiguous.
+        G: held rows' buffer, shape (capacity, n); its first ``nh`` rows are held.
+        hlo: their lower bounds, shape (capacity,).
+        hhi: their upper bounds, shape (capacity,).
+        nh: number of held rows.
+
+    Returns:
+        ``(path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo, hi,
+        x0, held)``: the path code (``PATH_EMPTY``, ``PATH_CLOSED``,
+        ``PATH_SATISFIED``, ``PATH_NO_FREEDOM`` or ``PATH_QP``: a QP to solve),
+        the rank of the equality rows in the free subspace and their right
+        singular vectors (shape (r, r); unused when the rank is 0), the rank
+        tolerance, the scaled equality rows and right-hand sides, the scaled
+        inequality rows and bounds, the point of a closed-form path (``y``
+        otherwise), and on ``PATH_QP`` the level QP (``H, f, C, lo, hi, x0``
+        and its number of held rows; empty arrays otherwise).
+    """
+    m_all, n = J.shape
+    r = Z.shape[1]
+    # --- the rows that constrain anything (activation > 0, a finite bound) -----
+    m = 0
+    for i in range(m_all):
+        if activation[i] > 0.0 and (np.isfinite(lower[i]) or np.isfinite(upper[i])):
+            m += 1
+    Jl = np.zeros((m, n))
+    lo = np.zeros(m)
+    hi = np.zeros(m)
+    a = np.zeros(m)
+    q = 0
+    for i in range(m_all):
+        if activation[i] > 0.0 and (np.isfinite(lower[i]) or np.isfinite(upper[i])):
+            Jl[q] = J[i]
+            lo[q] = lower[i]
+            hi[q] = upper[i]
+            a[q] = activation[i]
+            q += 1
+    empty2 = np.zeros((0, 0))
+    empty1 = np.zeros(0)
+    if m == 0:
+        return (PATH_EMPTY, 0, 0.0, empty2, np.zeros((0, n)), empty1, np.zeros((0, n)),
+                empty1, empty1, y, empty2, empty1, empty2, empty1, empty1, empty1, 0)  # fmt: skip
+    # --- scaled: a hard level row by row, a soft one by its largest row norm ---
+    norms = _row_norms(Jl)
+    if hard:
+        for i in range(m):
+            if norms[i] > 0.0:
+                for j in range(n):
+                    Jl[i, j] = Jl[i, j] / norms[i]
+                lo[i] = lo[i] / norms[i]
+                hi[i] = hi[i] / norms[i]
+    else:
+        biggest = norms.max()
+        if biggest > 0.0 and biggest != 1.0:
+            Jl /= biggest
+            lo /= biggest
+            hi /= biggest
+    row_tol = rtol * _frobenius(Jl)
+    # --- equality and inequality rows ---------------------------------------------
+    me = 0
+    for i in range(m):
+        if lo[i] == hi[i]:
+            me += 1
+    mi = m - me
+    Je = np.zeros((me, n))
+    be = np.zeros(me)
+    we = np.ones(me)
+    Ji = np.zeros((mi, n))
+    li = np.zeros(mi)
+    ui = np.zeros(mi)
+    wi = np.ones(mi)
+    qe = 0
+    qi = 0
+    for i in range(m):
+        if lo[i] == hi[i]:
+            Je[qe] = Jl[i]
+            be[qe] = lo[i]
+            we[qe] = a[i]
+            qe += 1
+        else:
+            Ji[qi] = Jl[i]
+            li[qi] = lo[i]
+            ui[qi] = hi[i]
+            wi[qi] = a[i]
+            qi += 1
+    Aw = Je @ Z
+    bw = be - Je @ y
+    if weighted:
+        for i in range(me):
+            for j in range(r):
+                Aw[i, j] *= we[i]
+            bw[i] *= we[i]
+    # --- SVD of the (weighted) equality rows in the free subspace ------------------
+    rank = 0
+    Vt = np.eye(r)
+    U = np.zeros((me, me))
+    s = np.zeros(0)
+    if me > 0 and r > 0:
+        Uf, s, Vtf = np.linalg.svd(Aw, full_matrices=True)
+        U, Vt = np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
+        for j in range(s.shape[0]):
+            if s[j] > row_tol:
+                rank += 1
+    # --- closed forms ---------------------------------------------------------------
+    path = PATH_QP
+    y_new = y
+    if mi == 0 and r > 0:
+        coef = (np.ascontiguousarray(U[:, :rank]).T @ bw) / s[:rank]
+        candidate = y + Z @ (np.ascontiguousarray(Vt[:rank]).T @ coef)
+        if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
+            y_new = candidate
+            path = PATH_CLOSED
+    elif me == 0:
+        Jy = Ji @ y
+        inside = True
+        for i in range(mi):
+            if not (Jy[i] >= li[i] and Jy[i] <= ui[i]):
+                inside = False
+                break
+        if inside:
+            path = PATH_SATISFIED
+    if path == PATH_QP and r == 0:
+        path = PATH_NO_FREEDOM
+    if path != PATH_QP:
+        return (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, empty2, empty1,
+                empty2, empty1, empty1, empty1, 0)  # fmt: skip
+    # --- the level QP in x = [z; w_I] -------------------------------------------------
+    nx = r + mi
+    H = np.zeros((nx, nx))
+    Hz = Aw.T @ Aw
+    for j in range(r):
+        Hz[j, j] += regularization
+    H[:r, :r] = Hz
+    for i in range(mi):
+        H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weighted else 1.0
+    f = np.zeros(nx)
+    f[:r] = -(Aw.T @ bw)
+    Ch, hl, hh = _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)
+    nc = Ch.shape[0]
+    C = np.zeros((nc + mi, nx))
+    C[:nc, :r] = Ch
+    Jy = Ji @ y
+    C[nc:, :r] = Ji @ Z
+    for i in range(mi):
+        C[nc + i, r + i] = -1.0
+    lo_q = np.concatenate((hl, li - Jy))
+    hi_q = np.concatenate((hh, ui - Jy))
+    x0 = np.zeros(nx)
+    for i in range(mi):  # z = 0 with the rows' current slack: feasible
+        x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+    return (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y, H, f, C, lo_q, hi_q, x0, nc)
+
+
+@njit(cache=True)
+def fix_level(
+    Z, Vt, rank, Je, be, Ji, li, ui, y_new, exact, fix_threshold, row_tol, G, hlo, hhi, nh,
+    hold_margin,
+):  # fmt: skip
+    """Fix a solved level at ``y_new`` for every lower level.
+
+    Equality rows leave the free subspace by ``Vt[rank:]``; an inequality row
+    whose slack exceeds the threshold (on an exact point round-off,
+    ``1e-9 (1 + ||J_i||_1 ||y||_inf)``, else ``fix_threshold``) is violated
+    and fixed by the null space of the violated rows in ``Z``; the others are
+    appended to the held rows (buffers of sufficient capacity), their bounds
+    widened by ``hold_margin``.
+
+    Returns:
+        ``(Z, nh, violation)``: the new free subspace, the number of held rows,
+        and the level's violation at ``y_new``, the larger of the inequality
+        slack's and the equality residual's norms (for a hard level's check).
+    """
+    n = y_new.shape[0]
+    if rank > 0:
+        Z = Z @ np.ascontiguousarray(Vt[rank:]).T
+    mi = Ji.shape[0]
+    slack = 0.0
+    if mi > 0:
+        Jy = Ji @ y_new
+        ymax = np.abs(y_new).max() if n else 0.0
+        violated = np.zeros(mi, dtype=np.bool_)
+        nv = 0
+        for i in range(mi):
+            w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+            slack += w * w
+            if exact:
+                threshold = 1e-9 * (1.0 + np.abs(Ji[i]).sum() * ymax)
+            else:
+                threshold = fix_threshold
+            if abs(w) > threshold:
+                violated[i] = True
+                nv += 1
+        if nv > 0 and Z.shape[1] > 0:
+            Jv = np.zeros((nv, n))
+            q = 0
+            for i in range(mi):
+                if violated[i]:
+                    Jv[q] = Ji[i]
+                    q += 1
+            _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
+            rv = 0
+            for j in range(sv.shape[0]):
+                if sv[j] > row_tol:
+                    rv += 1
+            Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
+        for i in range(mi):
+            if not violated[i]:
+                G[nh] = Ji[i]
+                hlo[nh] = li[i] - hold_margin
+                hhi[nh] = ui[i] + hold_margin
+                nh += 1
+    residual = 0.0
+    if Je.shape[0] > 0:
+        e = Je @ y_new - be
+        residual = (e * e).sum()
+    return np.ascontiguousarray(Z), nh, max(np.sqrt(slack), np.sqrt(residual))
