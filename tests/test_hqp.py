@@ -392,3 +392,43 @@ def test_regularization_bias_does_not_fix_the_wrong_face(backend):
     certificate = tpqp.certify(level_scaled(case.levels), solution.ydot, 1e-6)
     assert certificate.ok, certificate.summary()
     assert certificate.violations[2] == pytest.approx(3.8078927, rel=1e-6)
+
+
+@pytest.mark.parametrize("solver", INSTALLED)
+def test_compiled_glue_and_numpy_glue_give_the_same_answers(solver):
+    """``kernel="numba"`` (compiled level steps and polish) against ``kernel="numpy"``
+    on 20 of the cross-validation stacks, for every installed QP solver: the same
+    status and failed level, and the same per-level violations, computed here, to
+    1e-9 (``ydot`` itself is unique only on non-degenerate levels)."""
+    profile = SOLVERS[solver][0]
+    compiled = tpqp.Solver(f"hqp-{solver}", profile=profile, on_failure="return")
+    reference = tpqp.Solver(
+        f"hqp-{solver}", profile=profile, on_failure="return", kernel="numpy"
+    )
+    assert compiled.backend.kernel == "numba"  # the default
+    for levels in STACKS[:20]:
+        a, b = compiled.solve(levels), reference.solve(levels)
+        assert a.status is b.status and a.failed_level == b.failed_level
+        if not a.ok:
+            continue
+        va = [float(np.linalg.norm(r)) for r in level_violations(levels, a.ydot)]
+        vb = [float(np.linalg.norm(r)) for r in level_violations(levels, b.ydot)]
+        scale = 1.0 + float(np.abs(b.ydot).max())
+        np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale)
+
+
+def level_violations(levels: list[Level], ydot: np.ndarray) -> list[np.ndarray]:
+    """Each level's rows outside their bounds at ``ydot``, each level scaled as the
+    cascade scales it (a soft level by its largest row norm, a hard row by its own)."""
+    out = []
+    for level in levels:
+        keep = level.activation > 0
+        J, lo, hi = level.J[keep], level.lower[keep], level.upper[keep]
+        norms = np.linalg.norm(J, axis=1)
+        if level.hard:
+            s = np.where(norms > 0, norms, 1.0)
+        else:
+            s = np.full(J.shape[0], norms.max() if norms.size and norms.max() > 0 else 1.0)
+        Jy = (J / s[:, None]) @ ydot
+        out.append(Jy - np.clip(Jy, lo / s, hi / s))
+    return out

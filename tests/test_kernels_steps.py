@@ -193,6 +193,37 @@ def test_held_rows_grow_past_their_capacity():
     assert held.holds(np.zeros(2)) and not held.holds(np.ones(2))
 
 
+def test_polish_level_matches_the_numpy_polish_and_its_debias_rounds():
+    """The compiled polish with its Tikhonov de-bias rounds in one call, against the
+    numpy polish and ``HierarchicalQP._unbiased``, on the level QPs of random levels,
+    from their feasible start: same outcome, same cost, the point where it is unique
+    (to the conditioning of the QP's Hessian)."""
+    rng = np.random.default_rng(14)
+    backend = fixer()
+    compared = 0
+    while compared < 300:
+        n = int(rng.integers(1, 9))
+        y, Z, reference, _ = random_state(rng, n)
+        step = prepare_level(1, random_level(rng, n), y, Z, reference, 1e-10, False, 1e-10)
+        if step.qp is None:
+            continue
+        qp = step.qp
+        answers = []
+        for kernel in ("numba", "numpy"):
+            backend.kernel, backend._polish_qp = kernel, None  # noqa: SLF001
+            state = type("State", (), {"polish": []})()
+            xp, outcome = backend._polished(state, 1, qp, qp.x0, "daqp")  # noqa: SLF001
+            answers.append((xp, outcome, state.polish[0]))
+        (xa, oa, ra), (xb, ob, rb) = answers
+        assert oa == ob and ra["outcome"] == rb["outcome"], (oa, ob)
+        if xa is not None and xb is not None:
+            ca, cb = qp.cost(xa), qp.cost(xb)
+            assert abs(ca - cb) <= 1e-10 * (1.0 + abs(cb)), (ca, cb)
+            if np.linalg.cond(qp.H) < 1e6:
+                np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-8 * (1 + np.abs(xb).max()))
+        compared += 1
+
+
 def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
     """Each level's violation ``||J y - clip(J y, l, u)||`` in row-norm units (rows with
     activation > 0; a soft level divided by its largest row norm, a hard row by its own)."""
@@ -222,10 +253,10 @@ def test_compiled_glue_matches_numpy_on_fuzz_stacks(solver):
     Both kernels call the same QP solver on the same level QPs (to round-off)
     and polish its answer exactly. A closed-form step whose point is on a held
     bound to round-off may be taken by one kernel and solved as a QP (same
-    optimum) by the other: the paths may differ there, rarely. Where ``ydot`` differs by more than 1e-10
-    the level is degenerate (several optimal faces; a held row's margin of
-    1e-10 lets a lower level move by up to its square root): the per-level
-    violations, computed here, must then agree to 1e-9.
+    optimum) by the other: the paths may differ there, rarely. Where ``ydot``
+    differs by more than 1e-10 the level is degenerate (several optimal faces;
+    a held row's margin of 1e-10 lets a lower level move by up to its square
+    root): the per-level violations, computed here, must then agree to 1e-9.
     """
     pytest.importorskip(solver if solver != "proxqp" else "proxsuite")
     compiled = tpqp.Solver(f"hqp-{solver}", on_failure="return", kernel="numba")

@@ -824,8 +824,7 @@ class HierarchicalQP(Backend):
 
     def _kernel_steps(self) -> Any:
         """The compiled steps, compiled (or loaded from numba's cache) on first use."""
-        steps = getattr(self, "_steps", None)
-        if steps is None:
+        if getattr(self, "_steps", None) is None:
             ready = time.perf_counter()
             from ..kernels import steps
 
@@ -843,6 +842,8 @@ class HierarchicalQP(Backend):
                 Z = self._fix_compiled(Z, held, step, y_new, True)[0]
             held.include(y, 0.0)
             held.in_subspace(y, Z, 1e-12)
+            one, box = np.ones(1), np.ones((1, 1))
+            steps.polish_level(box, one, box, -one, one, one, one, 1e-9, 8, 20, 1e-10, 1)
             self._steps = steps
             # set-up, not the solve's time (outside a solve there is no deadline yet)
             self._deadline = getattr(self, "_deadline", 0.0) + time.perf_counter() - ready
@@ -1045,17 +1046,27 @@ class HierarchicalQP(Backend):
         self, state: _Cascade, k: int | None, qp: LevelQP, x: np.ndarray, solver: str
     ) -> tuple[np.ndarray | None, str]:
         """The polished answer and ``"polished"``, or None and why it was rejected."""
-        polish = self._polish_function()
         act_tol = max(100 * self.profile.tol, 1e-9)
         rounds = 8  # then the primal active set finishes
         arrays = (qp.H, qp.f, qp.C, qp.lo, qp.hi, x, qp.x0)
-        H, f, C, lo, hi, x, x0 = (np.ascontiguousarray(a, dtype=float) for a in arrays)
+        # C-contiguous and writable float arrays (some solvers return read-only
+        # answers): one compiled signature, the one compiled before the solve
+        H, f, C, lo, hi, x, x0 = (np.require(a, float, "CW") for a in arrays)
         iterations = 20 * (qp.C.shape[0] + H.shape[0]) + 20
-        xp, code, used, active = polish(H, f, C, lo, hi, x, x0, float(act_tol), rounds, iterations)
+        if self.kernel == "numba":  # the polish and its de-bias rounds in one compiled call
+            eps = self.regularization if k is not None else 0.0
+            xp, code, used, active = self._kernel_steps().polish_level(
+                H, f, C, lo, hi, x, x0, float(act_tol), rounds, iterations, float(eps), qp.r
+            )
+        else:
+            polish = self._polish_function()
+            xp, code, used, active = polish(
+                H, f, C, lo, hi, x, x0, float(act_tol), rounds, iterations
+            )
+            if int(code) in POLISH_EXACT and k is not None and self.regularization > 0.0:
+                xp, refined = self._unbiased(polish, H, f, C, lo, hi, xp, x0, float(act_tol), qp)
+                used += refined
         outcome = POLISH_CODES[int(code)]
-        if int(code) in POLISH_EXACT and k is not None and self.regularization > 0.0:
-            xp, refined = self._unbiased(polish, H, f, C, lo, hi, xp, x0, float(act_tol), qp)
-            used += refined
         state.polish.append(
             {
                 "level": k,

@@ -13,7 +13,10 @@ update. With ``kernel="numba"`` that glue is two compiled calls per level:
   takes, its rank, the closed-form point or the arrays of its
   :class:`~tpqp.kernels.levelqp.LevelQP`);
 - :func:`fix_level`: everything after it (the new free subspace, the held
-  rows appended in place, the level's violation for the hard-level check).
+  rows appended in place, the level's violation for the hard-level check);
+
+and the polish of the solver's answer with its Tikhonov de-bias rounds in one
+call (:func:`polish_level`),
 
 plus the held-row checks :func:`held_holds`, :func:`held_include` and
 :func:`held_in_subspace`. The numpy functions of ``tpqp/backends/hqp_.py``
@@ -42,6 +45,8 @@ from .cascade import (
     _held_in_subspace,
     _row_norms,
 )
+from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
+from .levelqp_numba import polish_qp
 
 __all__ = [
     "PATH_CLOSED",
@@ -53,6 +58,7 @@ __all__ = [
     "held_holds",
     "held_in_subspace",
     "held_include",
+    "polish_level",
     "prepare_level",
 ]
 
@@ -307,3 +313,37 @@ def fix_level(
         e = Je @ y_new - be
         residual = (e * e).sum()
     return np.ascontiguousarray(Z), nh, max(np.sqrt(slack), np.sqrt(residual))
+
+
+@njit(cache=True)
+def polish_level(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, regularization, r):
+    """Polish a QP solver's answer, then remove the Tikhonov bias, in one call.
+
+    ``polish_qp`` on the answer ``x`` (see :mod:`tpqp.kernels.levelqp`); on an
+    exact outcome and ``regularization > 0``, up to three proximal rounds with
+    the same weight, ``f - epsilon [z_j; 0]`` (``z`` the first ``r``
+    entries), each polished from the last point; a round that cannot be
+    certified is not taken, and the rounds stop when the point no longer
+    moves (``1e-14`` relative). ``HierarchicalQP._polished`` and
+    ``HierarchicalQP._unbiased`` are the numpy reference.
+
+    Returns:
+        ``(x_p, code, iterations, active)`` as ``polish_qp``, the iterations of
+        every round included.
+    """
+    xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations)
+    if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and regularization > 0.0:
+        for _ in range(3):
+            shifted = f.copy()
+            for j in range(r):
+                shifted[j] -= regularization * xp[j]
+            xr, c2, it2, _a = polish_qp(H, shifted, C, lo, hi, xp, x0, act_tol, 8, 20 * H.shape[0])
+            used += it2
+            if c2 != POLISH_OK and c2 != POLISH_ACTIVE_SET:
+                break
+            step = np.abs(xr - xp).max() if xr.shape[0] else 0.0
+            xp = xr
+            scale = 1.0 + (np.abs(xp).max() if xp.shape[0] else 0.0)
+            if step <= 1e-14 * scale:
+                break
+    return xp, code, used, active
