@@ -1051,7 +1051,7 @@ class HierarchicalQP(Backend):
         arrays = (qp.H, qp.f, qp.C, qp.lo, qp.hi, x, qp.x0)
         # C-contiguous and writable float arrays (some solvers return read-only
         # answers): one compiled signature, the one compiled before the solve
-        H, f, C, lo, hi, x, x0 = (np.require(a, float, "CW") for a in arrays)
+        H, f, C, lo, hi, x, x0 = (np.require(a, float, ["C", "W"]) for a in arrays)
         iterations = 20 * (qp.C.shape[0] + H.shape[0]) + 20
         if self.kernel == "numba":  # the polish and its de-bias rounds in one compiled call
             eps = self.regularization if k is not None else 0.0
@@ -1238,4 +1238,12 @@ for _solver, (_module, _extra) in SOLVER_MODULES.items():
         )
     )
 
-__all__ = ["HierarchicalQP", "LevelQP", "SOLVER_MODULES", "build_level_qp", "select_rows"]
+__all__ = [
+    "HierarchicalQP",
+    "LevelQP",
+    "LevelStep",
+    "SOLVER_MODULES",
+    "build_level_qp",
+    "prepare_level",
+    "select_rows",
+]
