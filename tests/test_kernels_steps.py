@@ -50,9 +50,7 @@ def random_level(rng: np.random.Generator, n: int) -> Level:
     return Level(J, lower=lower, upper=upper, activation=activation, hard=bool(rng.random() < 0.3))
 
 
-def random_state(
-    rng: np.random.Generator, n: int
-) -> tuple[np.ndarray, np.ndarray, _Held, _Held]:
+def random_state(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, _Held, _Held]:
     """A point, an orthonormal free subspace (possibly empty) and the same held rows twice."""
     r = int(rng.integers(0, n + 1))
     Z = np.ascontiguousarray(np.linalg.qr(rng.standard_normal((n, n)))[0][:, :r])
@@ -83,9 +81,7 @@ def assert_same_step(a: LevelStep, b: LevelStep, scale: float) -> None:
         assert a.Vt is not None and b.Vt is not None
         # singular vectors are unique up to a rotation within repeated values:
         # compare the row space and the null space they split
-        np.testing.assert_allclose(
-            projector(a.Vt[: a.rank]), projector(b.Vt[: b.rank]), atol=1e-9
-        )
+        np.testing.assert_allclose(projector(a.Vt[: a.rank]), projector(b.Vt[: b.rank]), atol=1e-9)
     if a.y_new is None or b.y_new is None:
         assert a.y_new is None and b.y_new is None
     else:
@@ -168,7 +164,8 @@ def test_held_rows_compiled_match_numpy():
         slack = float(rng.choice([0.0, 1e-9, 0.1]))
         assert compiled.holds(point, slack) == reference.holds(point, slack)
         for a, b in zip(
-            compiled.in_subspace(point, Z, 1e-10), reference.in_subspace(point, Z, 1e-10),
+            compiled.in_subspace(point, Z, 1e-10),
+            reference.in_subspace(point, Z, 1e-10),
             strict=True,
         ):
             assert a.shape == b.shape
