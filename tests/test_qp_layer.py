@@ -594,6 +594,33 @@ def test_no_path_prints_at_the_file_descriptor_level():
     assert done.stdout == ""
 
 
+def test_native_osqp_gives_qpsolvers_answers():
+    """The native OSQP path builds the problem qpsolvers builds: the same bits.
+
+    It exists for its per-call cost (no search for OSQP's CUDA and MKL builds
+    on every call), so any difference in the answer is a defect; the infeasible
+    QP must give the same native status on both paths.
+    """
+    if "osqp" not in INSTALLED:
+        pytest.skip("osqp not installed")
+    native, generic = QPSolver("osqp"), QPSolver("osqp", native=False)
+    assert native.path == "native" and generic.path == "qpsolvers"
+    rng = np.random.default_rng(11)
+    for trial in range(30):
+        n = 3 + trial % 6
+        H, f, C, lo, hi, _ = projection_qp(rng, n, min(trial % 5, n))
+        a, b = native.solve(H, f, C, lo, hi), generic.solve(H, f, C, lo, hi)
+        assert a.status is b.status is Status.SOLVED, (trial, a.native, b.native)
+        np.testing.assert_array_equal(a.x, b.x)
+    C = np.ones((2, 1))
+    lo, hi = np.array([1.0, -np.inf]), np.array([np.inf, 0.0])  # x >= 1 and x <= 0
+    a, b = native.solve(np.eye(1), np.zeros(1), C, lo, hi), generic.solve(
+        np.eye(1), np.zeros(1), C, lo, hi
+    )
+    assert a.status is b.status is Status.INFEASIBLE
+    assert a.native == b.native
+
+
 def test_unconverged_iterate_is_kept_only_when_it_is_an_iterate():
     """MAX_ITER / INACCURATE keep the solver's finite last point (an answer to check,
     not a solution); an infeasibility or failure status keeps none."""

@@ -268,6 +268,7 @@ SOLVERS: dict[str, SolverFacts] = {
             time_limit="time_limit",
             limit_setting="time_limit",
             statuses=_OSQP,
+            native="osqp_",
             qpsolvers_status=lambda e: None if e.get("info") is None else e["info"].status_val,
             sparse=True,
         ),
