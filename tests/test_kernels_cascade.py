@@ -144,12 +144,23 @@ def test_compiled_solution_records_paths_polish_and_qp_counts(solvers):
     assert solution.ranks == [0, 1, 1]
 
 
-def test_other_solvers_and_numpy_kernel_stay_on_the_python_path():
-    assert tpqp.Solver("hqp").backend.compiled
+def test_the_compiled_cascade_is_chosen_for_one_solver_with_the_compiled_polish():
+    """The own active set for ``hqp``'s default; daqp or quadprog for every level
+    (through their C entry points); the Python path otherwise."""
+    assert tpqp.Solver("hqp").backend.compiled_solver == "active-set"
+    assert tpqp.Solver("hqp-daqp").backend.compiled_solver == "daqp"
+    assert tpqp.Solver("hqp-quadprog").backend.compiled_solver == "quadprog"
+    assert tpqp.Solver("hqp", solver="quadprog").backend.compiled_solver == "quadprog"
+    for name, options in (
+        ("hqp-daqp", {"kernel": "numpy"}),
+        ("hqp-daqp", {"polish": False}),
+        ("hqp-quadprog", {"native": False}),
+        ("hqp", {"solver": ["daqp", "quadprog"]}),
+        ("hqp", {"solver": "osqp"}),
+    ):
+        backend = tpqp.Solver(name, **options).backend
+        assert not backend.compiled and backend.compiled_solver is None, (name, options)
     assert not tpqp.Solver("hqp", kernel="numpy").backend.compiled
-    assert not tpqp.Solver("hqp", solver="quadprog").backend.compiled
-    assert not tpqp.Solver("hqp", polish=False).backend.compiled
-    assert not tpqp.Solver("hqp-daqp").backend.compiled
 
 
 def test_import_tpqp_does_not_load_the_compiled_cascade():

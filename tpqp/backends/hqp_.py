@@ -66,6 +66,9 @@ from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
 
+#: QP solvers the compiled cascade can call through their C entry points
+COMPILED_QP_SOLVERS = ("daqp", "quadprog")
+
 
 class _Held:
     """Held inequality rows ``lo <= G ydot <= hi`` (growing, level by level)."""
@@ -377,13 +380,20 @@ class HierarchicalQP(Backend):
         self._qp: dict[str, QPSolver] = {}
         self._polish_qp: Any = None
         self._run_cascade: Any = None
-        #: the whole cascade runs compiled (hqp, kernel="numba", default solver)
-        self.compiled = (
-            type(self).compiled_cascade
-            and self.kernel == "numba"
-            and self.polish
-            and solver == type(self).defaults["solver"]
-        )
+        self._qp_settings: np.ndarray | None = None
+        #: the level-QP solver of the compiled cascade: the own active set (hqp
+        #: with its default solver), daqp or quadprog through their C entry points
+        #: (hqp-daqp, hqp-quadprog: one solver for every level); None: the Python path
+        self.compiled_solver: str | None = None
+        if self.kernel == "numba" and self.polish:
+            if type(self).compiled_cascade and solver == type(self).defaults["solver"]:
+                self.compiled_solver = "active-set"
+            elif solver in COMPILED_QP_SOLVERS and self.native:
+                self.compiled_solver = solver
+        #: the whole cascade runs in one compiled call (a C solver: if its binding
+        #: verified the installed library, decided on the first solve or warm-up,
+        #: which import numba; ``import tpqp`` and the construction do not)
+        self.compiled = self.compiled_solver is not None
         #: an unpolished QP answer's row whose slack exceeds this is violated:
         #: fixed, not held (a polished answer uses a round-off bound instead)
         self.fix_threshold = 10 * self.profile.tol
@@ -445,7 +455,7 @@ class HierarchicalQP(Backend):
             from .transitions import solve_continuous
 
             return solve_continuous(self, levels, n)
-        if self.compiled:
+        if self.compiled and self._compiled_kernel() is not None:
             return self._solve_compiled(levels, n)
         return self._solve_python(levels, n)
 
@@ -457,7 +467,9 @@ class HierarchicalQP(Backend):
         (once per install: the machine code is cached next to the module), a
         fresh process then imports numba and loads the cache in a few seconds
         (``benchmarks/bench_cascade.py --compile``). A no-op with
-        ``kernel="numpy"`` or ``polish=False``.
+        ``kernel="numpy"`` or ``polish=False``. For ``hqp-daqp`` and
+        ``hqp-quadprog`` it also decides whether the compiled cascade can call
+        the solver's C library (:attr:`compiled` is False afterwards if not).
         """
         if self.kernel != "numba" or not self.polish:
             return
@@ -467,8 +479,7 @@ class HierarchicalQP(Backend):
             Level(np.array([[1.0, 1.0]]), [3.0]),
             Level(np.array([[1.0, -1.0]]), lower=[0.5], upper=[0.7]),
         ]
-        if self.compiled:
-            self._compiled_kernel()
+        if self.compiled and self._compiled_kernel() is not None:
             self._deadline = time.perf_counter() + self.profile.time_limit
             self._solve_compiled(levels, 2)
         else:
@@ -478,22 +489,53 @@ class HierarchicalQP(Backend):
             polish(H, f, C, lo, hi, np.zeros(2), np.zeros(2), 1e-9, 8, 60)
 
     def _compiled_kernel(self) -> Any:
-        if self._run_cascade is None:
-            from ..kernels.cascade import run_cascade
+        """The compiled cascade, or None if the chosen C solver is not bound.
 
-            self._run_cascade = run_cascade
+        None also sets :attr:`compiled` False: the binding did not verify the
+        installed library, and the solves take the Python path.
+        """
+        if self._run_cascade is None:
+            ready = time.perf_counter()
+            from ..kernels import cascade
+
+            available = {
+                "active-set": True,
+                "daqp": cascade.DAQP_AVAILABLE,
+                "quadprog": cascade.QUADPROG_AVAILABLE,
+            }
+            if not available[str(self.compiled_solver)]:
+                self.compiled, self.compiled_solver = False, None
+                return None
+            self._run_cascade = cascade.run_cascade
+            # set-up, not the solve's time (outside a solve there is no deadline yet)
+            self._deadline = getattr(self, "_deadline", 0.0) + time.perf_counter() - ready
         return self._run_cascade
 
     def _solve_compiled(self, levels: Sequence[Level], n: int) -> Solution:
-        """The whole cascade in one compiled call; the Python path if it cannot certify."""
+        """The whole cascade in one compiled call; the Python path if it cannot certify.
+
+        Per QP, ``extras["polish"]`` records the solver, its outcome (a C
+        solver's answer ``certified`` by its own multipliers, else polished, else
+        rejected), the solver's and the polish's iterations and the solver's exit
+        flag. ``qp_time`` is the time inside the QP solver calls only: a C
+        solver's certificate and the polish are overhead (the active set is the
+        solver, all of it is QP time).
+        """
         from ..kernels.cascade import (
             CASCADE_FAILURES,
             CASCADE_HARD_VIOLATED,
             CASCADE_TIME_LIMIT,
+            OUTCOME_SOLVER_FAILED,
+            OUTCOMES,
             PATH_NAMES,
+            SOLVER_CODES,
+            solver_settings,
         )
 
         run = self._compiled_kernel()
+        name = str(self.compiled_solver)
+        if self._qp_settings is None:
+            self._qp_settings = solver_settings(name, self.profile)
         count = len(levels)
         offsets = np.zeros(count + 1, dtype=np.int64)
         for k, level in enumerate(levels):
@@ -513,26 +555,32 @@ class HierarchicalQP(Backend):
             J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
             bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
             float(self.profile.certify_tol), self._deadline - time.perf_counter(),
+            SOLVER_CODES[name], self._qp_settings,
         )  # fmt: skip
         records = [
             {
                 "level": None if row[0] < 0 else int(row[0]),
-                "solver": "active-set",
-                "outcome": POLISH_CODES[int(row[1])],
+                "solver": name,
+                "outcome": OUTCOMES[int(row[1])],
                 "iterations": int(row[2]),
                 "active": int(row[3]),
                 "moved": float(row[4]),
+                "polish_iterations": int(row[5]),
+                "exitflag": int(row[6]),
             }
             for row in polish
         ]
         failed_at = None if failed < 0 else int(failed)
         if status != 0 and status not in (CASCADE_HARD_VIOLATED, CASCADE_TIME_LIMIT):
-            # not certified by the compiled active set: the Python path decides
+            # not certified in the compiled cascade: the Python path decides
             solution = self._solve_python(levels, n)
             where = "minimum-norm step" if failed_at is None else f"level {failed_at}"
-            reason = CASCADE_FAILURES[int(status)]
+            reason = f"{name} {CASCADE_FAILURES[int(status)]}"
             if value:
-                reason += f" ({POLISH_CODES[int(value)]})"
+                reason += f" ({OUTCOMES[int(value)]}"
+                if int(value) == OUTCOME_SOLVER_FAILED and records:
+                    reason += f", exit flag {records[-1]['exitflag']}"
+                reason += ")"
             solution.extras["kernel_fallback"] = {
                 "level": failed_at,
                 "reason": f"{where}: {reason}",
@@ -557,7 +605,7 @@ class HierarchicalQP(Backend):
                 options=dict(self.options),
                 ranks=[None if r < 0 else int(r) for r in ranks],
                 failed_level=failed_at,
-                solver="active-set",
+                solver=name,
                 native_status=(
                     f"no time left ({self.profile.time_limit:g} s per solve, at {where})"
                 ),
@@ -574,7 +622,7 @@ class HierarchicalQP(Backend):
                 options=dict(self.options),
                 ranks=rank_list,
                 failed_level=failed_at,
-                solver="active-set",
+                solver=name,
                 native_status=f"hard level violated by {value:.3g}",
                 partial=True,
                 qp_time=float(qp_time),

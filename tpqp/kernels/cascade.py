@@ -34,16 +34,22 @@ loads the machine code on first call); ``import tpqp`` never imports it.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from numba import njit, types
 
-from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
+from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
 
 __all__ = [
     "CASCADE_FAILURES",
+    "DAQP_AVAILABLE",
+    "OUTCOMES",
     "PATH_NAMES",
+    "QUADPROG_AVAILABLE",
+    "RECORD_COLUMNS",
+    "SOLVER_CODES",
     "run_cascade",
 ]
 
@@ -72,7 +78,7 @@ CASCADE_NOT_FINITE = 4
 CASCADE_TIME_LIMIT = 5
 CASCADE_FAILURES = {
     CASCADE_HARD_VIOLATED: "hard level violated",
-    CASCADE_QP_FAILED: "active-set QP not certified",
+    CASCADE_QP_FAILED: "QP not certified",
     CASCADE_LEFT_HELD: "answer leaves the held constraints",
     CASCADE_NOT_FINITE: "non-finite point",
     CASCADE_TIME_LIMIT: "no time left for the QP",
@@ -99,6 +105,120 @@ else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, 
     @njit(cache=True)
     def _now() -> float:  # pragma: no cover - compiled
         return 0.0
+
+
+# --- the C level-QP solvers ---------------------------------------------------
+# DAQP and quadprog are called through their C entry points when their binding
+# modules verified the installed library (``AVAILABLE``); otherwise the
+# stand-ins below answer "not available" (an exit flag, never a point), and
+# the backend keeps such a solver on its Python path.
+_NOT_AVAILABLE = -100  # exit flag of a C solver that is not bound
+
+try:
+    from . import daqp_c as _daqp_c
+except ImportError:  # pragma: no cover - the binding module itself is missing
+    _daqp_c = None  # type: ignore[assignment]
+try:
+    from . import quadprog_c as _quadprog_c
+except ImportError:  # pragma: no cover
+    _quadprog_c = None  # type: ignore[assignment]
+
+DAQP_AVAILABLE = bool(getattr(_daqp_c, "AVAILABLE", False))
+QUADPROG_AVAILABLE = bool(getattr(_quadprog_c, "AVAILABLE", False))
+
+
+@njit(cache=True)
+def _unavailable(H, f, C, lo, hi, settings):  # pragma: no cover - compiled
+    """The exit flag of a C solver that is not bound: no answer."""
+    return np.zeros(H.shape[0]), np.zeros(C.shape[0]), _NOT_AVAILABLE, 0
+
+
+_daqp_solve = _unavailable
+_quadprog_solve = _unavailable
+
+
+@njit(cache=True)
+def _certified(H, f, C, lo, hi, x, lam):
+    """Whether a C solver's ``(x, lam)`` meets the KKT conditions of the QP.
+
+    The QP is ``min 1/2 x^T H x + f^T x, lo <= C x <= hi`` (``lam`` > 0 at an
+    upper bound, < 0 at a lower one), checked with the polish's tolerances
+    (:mod:`tpqp.kernels.levelqp`): every row within ``t_p`` of its bounds;
+    ``||H x + f + C^T lam||_inf <= t_d``; a multiplier above ``t_d`` in size
+    only on a row within ``t_p`` of the bound its sign names.
+    """
+    n = H.shape[0]
+    m = C.shape[0]
+    x_scale = 1.0 + (np.abs(x).max() if n else 0.0)
+    Hx = H @ x
+    grad = Hx + f
+    g_scale = 1.0 + (np.abs(Hx).max() + np.abs(f).max() if n else 0.0)
+    t_d = 1e-10 * g_scale
+    for i in range(m):
+        c = 0.0
+        v = 0.0
+        for j in range(n):
+            c += C[i, j] * C[i, j]
+            v += C[i, j] * x[j]
+        t = 1e-9 * (1.0 + np.sqrt(c) * x_scale)
+        at_lo = False
+        at_hi = False
+        if np.isfinite(lo[i]):
+            if lo[i] - v > t * (1.0 + abs(lo[i])):
+                return False
+            at_lo = v - lo[i] <= t * (1.0 + abs(lo[i]))
+        if np.isfinite(hi[i]):
+            if v - hi[i] > t * (1.0 + abs(hi[i])):
+                return False
+            at_hi = hi[i] - v <= t * (1.0 + abs(hi[i]))
+        if lam[i] > t_d and not at_hi:
+            return False
+        if lam[i] < -t_d and not at_lo:
+            return False
+        if lam[i] != 0.0:
+            for j in range(n):
+                grad[j] += C[i, j] * lam[i]
+    for j in range(n):
+        if not abs(grad[j]) <= t_d:  # also rejects a NaN
+            return False
+    return True
+
+
+#: level-QP solver codes of :func:`run_cascade`
+SOLVER_ACTIVE_SET = 0
+SOLVER_DAQP = 1
+SOLVER_QUADPROG = 2
+SOLVER_NAMES = {SOLVER_ACTIVE_SET: "active-set", SOLVER_DAQP: "daqp", SOLVER_QUADPROG: "quadprog"}
+SOLVER_CODES = {name: code for code, name in SOLVER_NAMES.items()}
+
+#: outcomes of a level QP beyond the polish codes: a C solver's answer that its
+#: own multipliers certify (no polish), and a C solver that returned no answer
+OUTCOME_CERTIFIED = 20
+OUTCOME_SOLVER_FAILED = 21
+OUTCOMES = {
+    **POLISH_CODES,
+    OUTCOME_CERTIFIED: "certified: the solver's multipliers pass the KKT check",
+    OUTCOME_SOLVER_FAILED: "rejected: the solver returned no answer",
+}
+#: the columns of :func:`run_cascade`'s per-QP records
+RECORD_COLUMNS = ("level", "outcome", "iterations", "active", "moved", "polish", "exitflag")
+
+
+def solver_settings(solver: str, profile: Any) -> np.ndarray:
+    """The C solver's settings from a tolerance profile, shape (4,).
+
+    ``[primal_tol, iter_limit, eps_prox, dual_tol]``: DAQP's, from the profile
+    as its Python adapter sets them; quadprog has none (zeros).
+    """
+    if solver == "daqp":
+        return np.array([min(profile.tol, 1e-6), float(profile.max_iter), 0.0, 1e-12])
+    return np.zeros(4)
+
+
+@njit(cache=True)
+def _exact(code):
+    """An outcome that is an exact, KKT-checked optimum."""
+    return code == POLISH_OK or code == POLISH_ACTIVE_SET or code == OUTCOME_CERTIFIED
 
 
 @njit(cache=True)
@@ -192,16 +312,18 @@ def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
 
 
 @njit(cache=True)
-def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
-    """Solve a level QP from its feasible start; ``(x, code, iterations, active)``.
+def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
+    """Solve a level QP from its feasible start by the compiled active set.
 
     The primal active-set method of ``polish_qp`` from ``x0`` (its phase 2 at
     once: rounds of phase 1 from the working set at ``x0`` cost 10-20 % more
     on the benchmark stacks), then, on a level QP (``unbias``), up to three
     proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
     the Python path's polish does; a round that cannot be certified is not
-    taken.
+    taken. Returns ``(x, outcome, iterations, active, seconds)``: the whole
+    call is the QP solver's time.
     """
+    t0 = _now()
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
     x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 0, iterations)
     if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and unbias and regularization > 0.0:
@@ -218,13 +340,96 @@ def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
             scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
             if step <= 1e-14 * scale:
                 break
-    return x, code, used, active
+    return x, code, used, active, _now() - t0
+
+
+@njit(cache=True)
+def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings):
+    """One call of a C solver, then its certificate or the polish.
+
+    Returns ``(x, outcome, solver_iterations, polish_iterations, active,
+    exitflag, seconds)``; ``seconds`` is the time inside the C call only.
+    """
+    t0 = _now()
+    if solver == SOLVER_DAQP:
+        x, lam, exitflag, iters = _daqp_solve(H, f, C, lo, hi, settings)
+        solved = exitflag == 1 or exitflag == 2
+    else:
+        x, lam, exitflag, iters = _quadprog_solve(H, f, C, lo, hi, settings)
+        solved = exitflag == 0
+    seconds = _now() - t0
+    if not solved:
+        return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
+    for j in range(x.shape[0]):
+        if not np.isfinite(x[j]):
+            return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
+    if _certified(H, f, C, lo, hi, x, lam):
+        active = 0
+        for i in range(lam.shape[0]):
+            if lam[i] != 0.0:
+                active += 1
+        return x, OUTCOME_CERTIFIED, iters, 0, active, exitflag, seconds
+    rounds = 8  # then the primal active set from x0 finishes, as the Python path's polish
+    limit = 20 * (C.shape[0] + H.shape[0]) + 20
+    xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, limit)
+    if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+        return x0, code, iters, used, active, exitflag, seconds
+    return xp, code, iters, used, active, exitflag, seconds
+
+
+@njit(cache=True)
+def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings):
+    """Solve a level QP with the chosen solver; every answer exact and KKT-checked.
+
+    ``SOLVER_ACTIVE_SET``: :func:`_active_set_qp`. A C solver (DAQP, quadprog):
+    its answer is accepted when its own multipliers pass the KKT certificate,
+    otherwise polished from it (``polish_qp``), otherwise rejected; on a level
+    QP (``unbias``) up to three proximal rounds ``f - epsilon [z_j; 0]``, each
+    solved by the same solver and certified (or polished) the same way, remove
+    the Tikhonov bias as the Python path's ``_unbiased`` does (a round that
+    cannot be certified is not taken).
+
+    Returns:
+        ``(x, outcome, iterations, polish_iterations, active, exitflag,
+        seconds)``: the point (``x0`` on a rejection), the outcome of the
+        first answer (:data:`OUTCOMES`), the solver's iterations, the polish's
+        iterations, the final active-set size, the solver's last exit flag
+        (0 for the active set) and the time spent inside the solver calls.
+    """
+    if solver == SOLVER_ACTIVE_SET:
+        x, code, used, active, seconds = _active_set_qp(
+            H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
+        )
+        return x, code, used, 0, active, 0, seconds
+    x, code, iters, used, active, exitflag, seconds = _external_answer(
+        solver, H, f, C, lo, hi, x0, act_tol, settings
+    )
+    if not _exact(code) or not unbias or regularization <= 0.0:
+        return x, code, iters, used, active, exitflag, seconds
+    for _ in range(3):
+        shifted = f.copy()
+        for j in range(r):
+            shifted[j] -= regularization * x[j]
+        xr, c2, it2, u2, a2, e2, s2 = _external_answer(
+            solver, H, shifted, C, lo, hi, x0, act_tol, settings
+        )
+        iters += it2
+        used += u2
+        seconds += s2
+        if not _exact(c2):
+            break
+        step = np.abs(xr - x).max() if xr.shape[0] else 0.0
+        x, active, exitflag = xr, a2, e2
+        scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
+        if step <= 1e-14 * scale:
+            break
+    return x, code, iters, used, active, exitflag, seconds
 
 
 @njit(cache=True)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
-    hold_margin, act_tol, held_tol, certify_tol, time_left,
+    hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings,
 ):  # fmt: skip
     """Run the exact cascade on packed levels (see the module docstring).
 
@@ -245,6 +450,9 @@ def run_cascade(
         certify_tol: largest violation of a hard level that counts as feasible.
         time_left: what is left of the solve's time limit [s]; a QP due after
             it has run out is not started (:data:`CASCADE_TIME_LIMIT` at its level).
+        solver: the level-QP solver (:data:`SOLVER_NAMES`): the compiled active
+            set, or DAQP or quadprog through their C entry points.
+        settings: the C solver's settings (:func:`solver_settings`), shape (4,).
 
     Returns:
         ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
@@ -253,9 +461,12 @@ def run_cascade(
         minimum-norm step or none), a value that goes with the status (the
         hard violation, or the polish code of a failed QP), each level's rank
         (-1 if not reached) and path code (:data:`PATH_NAMES`), the number of
-        QPs solved, the time spent in them [s], and one row per QP: level (-1
-        for the minimum-norm step), polish code, iterations, final working-set
-        size, and how far the answer is from the feasible start.
+        QPs solved, the time spent inside the QP solver calls [s] (a C
+        solver's certificate and the polish are not in it; the active set is
+        the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1
+        for the minimum-norm step), outcome (:data:`OUTCOMES`), solver
+        iterations, final working-set size, how far the answer is from the
+        feasible start, polish iterations and the solver's exit flag.
     """
     t_end = _now() + time_left
     M, n = J.shape
@@ -268,7 +479,7 @@ def run_cascade(
     nh = 0
     ranks = np.full(L, -1, dtype=np.int64)
     paths = np.zeros(L, dtype=np.int64)
-    polish = np.zeros((L + 1, 5))
+    polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
@@ -405,22 +616,23 @@ def run_cascade(
             x0 = np.zeros(nx)
             for i in range(mi):
                 x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
-            t0 = _now()
-            if t0 >= t_end:
+            if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, active = _solve_qp(
-                H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r
+            x, code, used, polished, active, exitflag, seconds = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings
             )
-            qp_time += _now() - t0
+            qp_time += seconds
             qp_calls += 1
             polish[npolish, 0] = k
             polish[npolish, 1] = code
             polish[npolish, 2] = used
             polish[npolish, 3] = active
             polish[npolish, 4] = np.abs(x - x0).max() if nx else 0.0
+            polish[npolish, 5] = polished
+            polish[npolish, 6] = exitflag
             npolish += 1
-            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+            if not _exact(code):
                 return (y, CASCADE_QP_FAILED, k, float(code), ranks, paths, qp_calls,
                         qp_time, polish[:npolish])  # fmt: skip
             y_new = y + Z @ np.ascontiguousarray(x[:r])
@@ -489,20 +701,23 @@ def run_cascade(
             H = np.eye(r)
             f = Z.T @ y
             x0 = np.zeros(r)
-            t0 = _now()
-            if t0 >= t_end:
+            if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, active = _solve_qp(H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r)
-            qp_time += _now() - t0
+            x, code, used, polished, active, exitflag, seconds = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings
+            )
+            qp_time += seconds
             qp_calls += 1
             polish[npolish, 0] = -1
             polish[npolish, 1] = code
             polish[npolish, 2] = used
             polish[npolish, 3] = active
             polish[npolish, 4] = np.abs(x).max()
+            polish[npolish, 5] = polished
+            polish[npolish, 6] = exitflag
             npolish += 1
-            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+            if not _exact(code):
                 return (y, CASCADE_QP_FAILED, -1, float(code), ranks, paths, qp_calls,
                         qp_time, polish[:npolish])  # fmt: skip
             y_new = y + Z @ x
