@@ -9,12 +9,21 @@ Two problems, as in ``benchmarks/bench_hqp.py``:
 
 Methods, each a reusable ``tpqp.Solver`` (warmed up first) except the last:
 
-1. ``hqp``: the whole cascade in one compiled call (``kernel="numba"``);
-2. ``hqp kernel=numpy``: the Python cascade over daqp, numpy polish;
-3. ``hqp-daqp``: the Python cascade over daqp, compiled polish;
-4. ``daqp-hier``: tpqp's backend around DAQP's one-shot hierarchy;
-5. ``daqp.solve (one-shot)``: DAQP's hierarchy called directly on the rows
+1. ``hqp``: the whole cascade in one compiled call (``kernel="numba"``), every
+   level QP solved by the compiled active set;
+2. ``hqp-daqp``: the compiled cascade calling DAQP's C ``daqp_quadprog``;
+3. ``hqp-quadprog``: the compiled cascade calling quadprog's C ``qpgen2_``;
+4. ``hqp-daqp python``: the Python cascade over daqp's Python API with the
+   compiled polish (``hqp-daqp`` before it ran compiled; ``solver`` given as a
+   mapping keeps it on that path);
+5. ``hqp-quadprog python``: the same over quadprog;
+6. ``hqp kernel=numpy``: the Python cascade over daqp, numpy polish;
+7. ``daqp-hier``: tpqp's backend around DAQP's one-shot hierarchy;
+8. ``daqp.solve (one-shot)``: DAQP's hierarchy called directly on the rows
    ``daqp-hier`` builds (built once, outside the timing).
+
+``qp share`` is the median of ``qp_time / solve_time`` (the time inside the QP
+solver calls; the rest, ``1 - qp share``, is tpqp's overhead).
 
 Timing: CPU time (``time.process_time``) per solve, the methods interleaved in
 a random order at every repetition, the median per method and problem; ratios
@@ -48,8 +57,11 @@ from tpqp.problems import DriftingStack, stack_of_tasks  # noqa: E402
 
 METHODS: list[tuple[str, str, dict]] = [
     ("hqp", "hqp", {}),
-    ("hqp kernel=numpy", "hqp", {"kernel": "numpy"}),
     ("hqp-daqp", "hqp-daqp", {}),
+    ("hqp-quadprog", "hqp-quadprog", {}),
+    ("hqp-daqp python", "hqp", {"solver": {"default": "daqp"}, "fallback": None}),
+    ("hqp-quadprog python", "hqp", {"solver": {"default": "quadprog"}, "fallback": None}),
+    ("hqp kernel=numpy", "hqp", {"kernel": "numpy"}),
     ("daqp-hier", "daqp-hier", {}),
 ]
 
@@ -106,12 +118,19 @@ def timing(stacks: int, repeat: int) -> None:
                         if out.solve_time > 0:
                             qp_share[i].append(out.qp_time / out.solve_time)
         ref = float(np.median(times[labels.index("daqp-hier")]))
+        raw = float(np.median(times[labels.index("daqp.solve (one-shot)")]))
         print(f"\n{title}: {len(cases)} stacks x {repeat} repetitions, CPU-time medians")
-        print(f"  {'method':<24} {'median[us]':>10} {'/daqp-hier':>10} {'qp share':>9} failed")
+        print(
+            f"  {'method':<24} {'median[us]':>10} {'/daqp-hier':>10} {'/one-shot':>9} "
+            f"{'qp share':>9} failed"
+        )
         for i, label in enumerate(labels):
             t = float(np.median(times[i]))
             share = f"{np.median(qp_share[i]):.0%}" if qp_share[i] else "-"
-            print(f"  {label:<24} {t * 1e6:>10.1f} {t / ref:>10.2f} {share:>9} {failed[i]}")
+            print(
+                f"  {label:<24} {t * 1e6:>10.1f} {t / ref:>10.2f} {t / raw:>9.2f} "
+                f"{share:>9} {failed[i]}"
+            )
 
 
 FIRST_CALL = """

@@ -1,10 +1,13 @@
 """The compiled cascade (tpqp/kernels/cascade.py) against the Python cascade it compiles.
 
-``hqp`` with ``kernel="numba"`` runs the whole cascade in one compiled call,
-every level QP solved by the compiled active-set method from its feasible
-start; ``kernel="numpy"`` is the Python cascade over daqp (quadprog fallback)
-with the numpy polish. Both end every level QP at an exact, KKT-checked point,
-so they must agree on the status and on ``ydot``.
+With ``kernel="numba"`` the whole cascade runs in one compiled call: for
+``hqp`` every level QP solved by the compiled active-set method from its
+feasible start, for ``hqp-daqp`` and ``hqp-quadprog`` by DAQP's or quadprog's
+C routine, its answer certified by its own multipliers or polished.
+``kernel="numpy"`` is the Python cascade over the same QP solver's Python API
+(``hqp``: daqp, quadprog fallback) with the numpy polish. Both end every level
+QP at an exact, KKT-checked point, so they must agree on the status and on
+``ydot``.
 """
 
 from __future__ import annotations
@@ -28,12 +31,29 @@ SEEDS = range(48)
 SIZES = (3, 6, 13)
 
 
+#: the backends whose exact path runs compiled, and the QP solver the kernel calls
+COMPILED = {"hqp": "active-set", "hqp-daqp": "daqp", "hqp-quadprog": "quadprog"}
+
+
+def pair(name: str) -> tuple[tpqp.Solver, tpqp.Solver]:
+    """The compiled backend (warmed up) and its Python reference."""
+    compiled = tpqp.Solver(name, on_failure="return", kernel="numba")
+    compiled.backend.warmup()
+    reference = tpqp.Solver(name, on_failure="return", kernel="numpy")
+    return compiled, reference
+
+
 @pytest.fixture(scope="module")
 def solvers() -> tuple[tpqp.Solver, tpqp.Solver]:
-    compiled = tpqp.Solver("hqp", on_failure="return", kernel="numba")
-    compiled.backend.warmup()
-    reference = tpqp.Solver("hqp", on_failure="return", kernel="numpy")
-    return compiled, reference
+    return pair("hqp")
+
+
+@pytest.fixture(scope="module", params=list(COMPILED))
+def backends(request) -> tuple[str, tpqp.Solver, tpqp.Solver]:
+    compiled, reference = pair(request.param)
+    if not compiled.backend.compiled:  # the C library is not one its binding verified
+        pytest.skip(f"{request.param}: no compiled cascade ({COMPILED[request.param]})")
+    return request.param, compiled, reference
 
 
 def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
@@ -58,7 +78,7 @@ def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("kind", FUZZ_KINDS)
-def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, solvers):
+def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, backends):
     """Same status; ``ydot`` to 1e-10 (relative to its size) where the optimum is unique.
 
     The lexicographic minimum-norm optimum is unique, but each cascade holds a
@@ -70,15 +90,17 @@ def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, solver
     overflow when squared (``extreme``) are compared in the same way, relative
     to their size.
     """
-    compiled, reference = solvers
+    name, compiled, reference = backends
     unique = 0
+    reruns = 0
     for n in SIZES:
         for seed in SEEDS:
             case = fuzz_case(kind, n, seed)
             a = compiled.solve(case.levels)
             b = reference.solve(case.levels)
-            assert a.status is b.status, (case, a.native_status, b.native_status)
-            assert a.failed_level == b.failed_level, case
+            reruns += "kernel_fallback" in a.extras
+            assert a.status is b.status, (name, case, a.native_status, b.native_status)
+            assert a.failed_level == b.failed_level, (name, case)
             if a.status is not Status.SOLVED:
                 assert not a.ok and a.failed_level is not None, case
                 continue
@@ -88,24 +110,30 @@ def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, solver
                 unique += 1
                 continue
             va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
-            np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale, err_msg=repr(case))
+            np.testing.assert_allclose(
+                va, vb, rtol=0, atol=1e-9 * scale, err_msg=f"{name} {case!r}"
+            )
     # the ydot comparison is not vacuous: a third of the stacks at least agree to 1e-10
     assert unique >= len(SIZES) * len(SEEDS) // 3, unique
+    # and it compares the compiled cascade: the Python path reran a tenth at most
+    assert reruns <= len(SIZES) * len(SEEDS) // 10, (name, reruns)
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(seed, solvers):
+def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(seed, backends):
     """A box of 30 narrow intervals, then 3, 3, 6 and 6 equality rows: after level 1
     the optimal set is a single point. Against the quadprog cascade (where quadprog
     solves every level: it calls some of these level QPs inconsistent) and DAQP's
     one-shot hierarchy minimizing raw violations (``raw_violations=True``; its
     default minimizes row-normalized ones, another optimum here), to DAQP's
     tolerance."""
-    compiled, _ = solvers
+    name, compiled, _ = backends
     levels = stack_of_tasks(seed)
     a = compiled.solve(levels)
-    assert a.ok
-    assert all(path in ("qp:active-set", "closed-form") for path in a.extras["paths"])
+    assert a.ok and "kernel_fallback" not in a.extras
+    solver = COMPILED[name]
+    accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form")
+    assert all(path in accepted for path in a.extras["paths"]), a.extras["paths"]
     b = tpqp.solve(levels, "hqp-quadprog", kernel="numpy", on_failure="return")
     if b.ok:
         np.testing.assert_allclose(a.ydot, b.ydot, atol=1e-9)
@@ -161,6 +189,51 @@ def test_the_compiled_cascade_is_chosen_for_one_solver_with_the_compiled_polish(
         backend = tpqp.Solver(name, **options).backend
         assert not backend.compiled and backend.compiled_solver is None, (name, options)
     assert not tpqp.Solver("hqp", kernel="numpy").backend.compiled
+
+
+@pytest.mark.parametrize("name", ["hqp-daqp", "hqp-quadprog"])
+def test_a_c_solver_answer_is_certified_and_timed_apart_from_the_overhead(name):
+    """A box, a conflicting equality level, a band: every QP answered by the C solver
+    and certified by its multipliers; ``qp_time`` is inside the solve."""
+    solver = tpqp.Solver(name, on_failure="return")
+    solver.backend.warmup()
+    if not solver.backend.compiled:
+        pytest.skip(f"{name}: no compiled cascade")
+    box = Level(np.eye(3), lower=-np.ones(3), upper=np.ones(3), hard=True, name="box")
+    eq = Level(np.array([[1.0, 1.0, 0.0]]), [3.0], name="eq")  # conflicts with the box
+    band = Level(np.array([[0.0, 1.0, 1.0]]), lower=[2.5], upper=[3.0], name="band")
+    solution = solver.solve([box, eq, band])
+    assert solution.ok and "kernel_fallback" not in solution.extras
+    # by hand: eq pins y0 = y1 = 1 (the box); the band y1 + y2 >= 2.5 wants y2 = 1.5,
+    # the box allows 1; the freedom left, along (1, -1, 1), is blocked by the box (a
+    # third QP: the minimum-norm step)
+    np.testing.assert_allclose(solution.ydot, [1.0, 1.0, 1.0], atol=1e-12)
+    solver_name = COMPILED[name]
+    assert solution.extras["paths"] == ["satisfied", f"qp:{solver_name}", f"qp:{solver_name}"]
+    records = solution.extras["polish"]
+    assert [r["level"] for r in records] == [1, 2, None]
+    for record in records:
+        assert record["solver"] == solver_name
+        assert record["outcome"].startswith("certified")
+        assert record["polish_iterations"] == 0 and record["iterations"] > 0
+        assert record["exitflag"] == (1 if solver_name == "daqp" else 0)
+    assert solution.qp_calls == 3
+    assert 0.0 < solution.qp_time <= solution.solve_time
+
+
+def test_an_unbound_c_solver_keeps_the_python_path(monkeypatch):
+    """If the binding did not verify the installed library, hqp-daqp solves as before."""
+    from tpqp.kernels import cascade
+
+    monkeypatch.setattr(cascade, "DAQP_AVAILABLE", False)
+    solver = tpqp.Solver("hqp-daqp", on_failure="return")
+    box = Level(np.eye(3), lower=-np.ones(3), upper=np.ones(3), hard=True, name="box")
+    eq = Level(np.array([[1.0, 1.0, 0.0]]), [3.0], name="eq")
+    solution = solver.solve([box, eq])
+    assert not solver.backend.compiled and solver.backend.compiled_solver is None
+    assert solution.ok and "kernel_fallback" not in solution.extras
+    assert solution.extras["paths"] == ["satisfied", "qp:daqp"]
+    np.testing.assert_allclose(solution.ydot, [1.0, 1.0, 0.0], atol=1e-12)
 
 
 def test_import_tpqp_does_not_load_the_compiled_cascade():

@@ -306,14 +306,23 @@ class HierarchicalQP(Backend):
         kernel: ``"numba"`` (compiled on first use and cached, see
             :meth:`warmup`) or ``"numpy"`` (the readable reference: the cascade
             below in Python, polished in numpy). With ``"numba"`` the QP
-            solvers' answers are polished by the compiled polish; the ``hqp``
-            backend with its default solver runs the whole cascade in one
-            compiled call instead (:mod:`tpqp.kernels.cascade`: every level
-            QP solved by the compiled dense active-set method from its
-            feasible start, KKT-checked; paths ``qp:active-set``). A level
-            that kernel cannot certify reruns the solve on this Python path
-            with the QP solver and fallback (``extras["kernel_fallback"]``
-            says why).
+            solvers' answers are polished by the compiled polish, and the
+            whole cascade runs in one compiled call
+            (:mod:`tpqp.kernels.cascade`) where it can: ``hqp`` with its
+            default solver (every level QP solved by the compiled dense
+            active-set method from its feasible start, KKT-checked; paths
+            ``qp:active-set``), and one ``solver`` for every level among
+            ``daqp`` and ``quadprog`` with ``native=True`` (``hqp-daqp``,
+            ``hqp-quadprog``: the solver's C routine called from compiled
+            code, its answer certified by its own multipliers or else
+            polished, the Tikhonov bias removed by proximal rounds of the same
+            solver; a call that returns no answer is retried by the compiled
+            active set, path ``qp:<solver>->active-set``). ``qp_time`` then
+            counts the time inside the QP solver calls only (the certificate
+            and the polish are overhead). A level the kernel cannot certify
+            reruns the solve on this Python path with the QP solver and
+            fallback (``extras["kernel_fallback"]`` says why); a C library its
+            binding did not verify keeps every solve on the Python path.
     """
 
     #: the exact path of this backend may run as one compiled call (``hqp``)
@@ -590,7 +599,7 @@ class HierarchicalQP(Backend):
             solution.qp_calls += int(calls)
             return solution
         extras: dict[str, Any] = {
-            "paths": [PATH_NAMES[int(p)] for p in paths],
+            "paths": [PATH_NAMES[int(p)].format(solver=name) for p in paths],
             "order": [int(k) for k in order],
             "fallbacks": [],
             "polish": records,

@@ -39,6 +39,12 @@ from typing import Any
 import numpy as np
 from numba import njit, types
 
+from . import daqp_c as _daqp_c
+from . import quadprog_c as _quadprog_c
+from .daqp_c import certify_kkt as _certify_kkt
+from .daqp_c import make_settings as _daqp_settings
+from .daqp_c import make_workspace as _make_workspace
+from .daqp_c import solve_dense as _daqp_dense
 from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
 
@@ -60,13 +66,16 @@ PATH_CLOSED = 2
 PATH_SATISFIED = 3
 PATH_NO_FREEDOM = 4
 PATH_QP = 5
+PATH_QP_RETRIED = 6
+#: ``{solver}``: the level-QP solver's name (:data:`SOLVER_NAMES`)
 PATH_NAMES = {
     PATH_NONE: "",
     PATH_EMPTY: "empty",
     PATH_CLOSED: "closed-form",
     PATH_SATISFIED: "satisfied",
     PATH_NO_FREEDOM: "no freedom",
-    PATH_QP: "qp:active-set",
+    PATH_QP: "qp:{solver}",
+    PATH_QP_RETRIED: "qp:{solver}->active-set",
 }
 
 #: status codes of :func:`run_cascade`
@@ -108,80 +117,28 @@ else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, 
 
 
 # --- the C level-QP solvers ---------------------------------------------------
-# DAQP and quadprog are called through their C entry points when their binding
-# modules verified the installed library (``AVAILABLE``); otherwise the
-# stand-ins below answer "not available" (an exit flag, never a point), and
-# the backend keeps such a solver on its Python path.
-_NOT_AVAILABLE = -100  # exit flag of a C solver that is not bound
+# DAQP (tpqp/kernels/daqp_c.py) and quadprog (tpqp/kernels/quadprog_c.py) are
+# called through their C entry points when their binding modules verified the
+# installed library (``AVAILABLE``); the backend keeps a solver that is not
+# bound on its Python path. DAQP's unbound ``solve_dense`` answers with an exit
+# flag, never a point; quadprog's unbound one is not referenced here.
+DAQP_AVAILABLE = bool(_daqp_c.AVAILABLE)
+QUADPROG_AVAILABLE = bool(_quadprog_c.AVAILABLE)
 
-try:
-    from . import daqp_c as _daqp_c
-except ImportError:  # pragma: no cover - the binding module itself is missing
-    _daqp_c = None  # type: ignore[assignment]
-try:
-    from . import quadprog_c as _quadprog_c
-except ImportError:  # pragma: no cover
-    _quadprog_c = None  # type: ignore[assignment]
+if QUADPROG_AVAILABLE:
+    from .quadprog_c import solve_dense as _quadprog_dense
 
-DAQP_AVAILABLE = bool(getattr(_daqp_c, "AVAILABLE", False))
-QUADPROG_AVAILABLE = bool(getattr(_quadprog_c, "AVAILABLE", False))
+    @njit(cache=True)
+    def _quadprog_solve(H, f, C, lo, hi):  # pragma: no cover - compiled
+        """Solve with quadprog's ``qpgen2_``: ``(x, lam, status, iterations)``, 0 solved."""
+        return _quadprog_dense(H, f, C, lo, hi)
 
+else:
 
-@njit(cache=True)
-def _unavailable(H, f, C, lo, hi, settings):  # pragma: no cover - compiled
-    """The exit flag of a C solver that is not bound: no answer."""
-    return np.zeros(H.shape[0]), np.zeros(C.shape[0]), _NOT_AVAILABLE, 0
-
-
-_daqp_solve = _unavailable
-_quadprog_solve = _unavailable
-
-
-@njit(cache=True)
-def _certified(H, f, C, lo, hi, x, lam):
-    """Whether a C solver's ``(x, lam)`` meets the KKT conditions of the QP.
-
-    The QP is ``min 1/2 x^T H x + f^T x, lo <= C x <= hi`` (``lam`` > 0 at an
-    upper bound, < 0 at a lower one), checked with the polish's tolerances
-    (:mod:`tpqp.kernels.levelqp`): every row within ``t_p`` of its bounds;
-    ``||H x + f + C^T lam||_inf <= t_d``; a multiplier above ``t_d`` in size
-    only on a row within ``t_p`` of the bound its sign names.
-    """
-    n = H.shape[0]
-    m = C.shape[0]
-    x_scale = 1.0 + (np.abs(x).max() if n else 0.0)
-    Hx = H @ x
-    grad = Hx + f
-    g_scale = 1.0 + (np.abs(Hx).max() + np.abs(f).max() if n else 0.0)
-    t_d = 1e-10 * g_scale
-    for i in range(m):
-        c = 0.0
-        v = 0.0
-        for j in range(n):
-            c += C[i, j] * C[i, j]
-            v += C[i, j] * x[j]
-        t = 1e-9 * (1.0 + np.sqrt(c) * x_scale)
-        at_lo = False
-        at_hi = False
-        if np.isfinite(lo[i]):
-            if lo[i] - v > t * (1.0 + abs(lo[i])):
-                return False
-            at_lo = v - lo[i] <= t * (1.0 + abs(lo[i]))
-        if np.isfinite(hi[i]):
-            if v - hi[i] > t * (1.0 + abs(hi[i])):
-                return False
-            at_hi = hi[i] - v <= t * (1.0 + abs(hi[i]))
-        if lam[i] > t_d and not at_hi:
-            return False
-        if lam[i] < -t_d and not at_lo:
-            return False
-        if lam[i] != 0.0:
-            for j in range(n):
-                grad[j] += C[i, j] * lam[i]
-    for j in range(n):
-        if not abs(grad[j]) <= t_d:  # also rejects a NaN
-            return False
-    return True
+    @njit(cache=True)
+    def _quadprog_solve(H, f, C, lo, hi):  # pragma: no cover - compiled
+        """No quadprog binding: status 2 ("other"), no answer."""
+        return np.full(H.shape[0], np.nan), np.full(C.shape[0], np.nan), 2, 0
 
 
 #: level-QP solver codes of :func:`run_cascade`
@@ -205,14 +162,18 @@ RECORD_COLUMNS = ("level", "outcome", "iterations", "active", "moved", "polish",
 
 
 def solver_settings(solver: str, profile: Any) -> np.ndarray:
-    """The C solver's settings from a tolerance profile, shape (4,).
+    """The C solver's settings buffer for a tolerance profile.
 
-    ``[primal_tol, iter_limit, eps_prox, dual_tol]``: DAQP's, from the profile
-    as its Python adapter sets them; quadprog has none (zeros).
+    DAQP's ``DAQPSettings`` (:func:`tpqp.kernels.daqp_c.make_settings`) with
+    the primal tolerance and iteration limit of its Python adapter and no
+    proximal iterations (``eps_prox = 0``: a level QP is strictly convex, its
+    ``epsilon ||z||^2`` term included, and an answer off by the proximal
+    tolerance would fail the certificate and cost a polish); no time limit
+    per call (the cascade stops at the solve's deadline between QPs).
+    quadprog has no settings (the same buffer, unused).
     """
-    if solver == "daqp":
-        return np.array([min(profile.tol, 1e-6), float(profile.max_iter), 0.0, 1e-12])
-    return np.zeros(4)
+    primal_tol = min(float(profile.tol), 1e-6)
+    return np.asarray(_daqp_settings(primal_tol, int(profile.max_iter), 0.0, 0.0))
 
 
 @njit(cache=True)
@@ -344,26 +305,30 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
 
 
 @njit(cache=True)
-def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings):
+def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     """One call of a C solver, then its certificate or the polish.
 
     Returns ``(x, outcome, solver_iterations, polish_iterations, active,
     exitflag, seconds)``; ``seconds`` is the time inside the C call only.
     """
+    problem, result, xbuf, lbuf, sense = work
     t0 = _now()
     if solver == SOLVER_DAQP:
-        x, lam, exitflag, iters = _daqp_solve(H, f, C, lo, hi, settings)
+        xv, lam, exitflag, iters = _daqp_dense(
+            H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense
+        )
         solved = exitflag == 1 or exitflag == 2
     else:
-        x, lam, exitflag, iters = _quadprog_solve(H, f, C, lo, hi, settings)
+        xv, lam, exitflag, iters = _quadprog_solve(H, f, C, lo, hi)
         solved = exitflag == 0
     seconds = _now() - t0
+    x = xv.copy()  # DAQP's answer is a view of the reused buffer
     if not solved:
         return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
     for j in range(x.shape[0]):
         if not np.isfinite(x[j]):
             return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
-    if _certified(H, f, C, lo, hi, x, lam):
+    if _certify_kkt(H, f, C, lo, hi, x, lam)[0]:
         active = 0
         for i in range(lam.shape[0]):
             if lam[i] != 0.0:
@@ -378,7 +343,7 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings):
 
 
 @njit(cache=True)
-def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings):
+def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings, work):
     """Solve a level QP with the chosen solver; every answer exact and KKT-checked.
 
     ``SOLVER_ACTIVE_SET``: :func:`_active_set_qp`. A C solver (DAQP, quadprog):
@@ -387,31 +352,45 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
     QP (``unbias``) up to three proximal rounds ``f - epsilon [z_j; 0]``, each
     solved by the same solver and certified (or polished) the same way, remove
     the Tikhonov bias as the Python path's ``_unbiased`` does (a round that
-    cannot be certified is not taken).
+    cannot be certified is not taken). The rounds by the solver, not by the
+    polish as ``_unbiased`` does: on the benchmark stacks they cost 0.65-0.8x
+    as much (the polish's QR and working-set checks against one cold
+    solver call) and end within 4e-10 of the numpy reference's point. A C
+    solver that returns no answer
+    (dual active sets call some feasible, degenerate level QPs infeasible:
+    ``x0`` is feasible by construction) is retried by the compiled active set
+    from ``x0``, the Python path's proximal retry in one compiled step.
 
     Returns:
         ``(x, outcome, iterations, polish_iterations, active, exitflag,
-        seconds)``: the point (``x0`` on a rejection), the outcome of the
-        first answer (:data:`OUTCOMES`), the solver's iterations, the polish's
-        iterations, the final active-set size, the solver's last exit flag
-        (0 for the active set) and the time spent inside the solver calls.
+        seconds, retried)``: the point (``x0`` on a rejection), the outcome of
+        the first answer (:data:`OUTCOMES`), the solver's iterations, the
+        polish's (or the retry's) iterations, the final active-set size, the
+        solver's last exit flag (0 for the active set), the time spent inside
+        the solver calls (the retry's included: it is a QP solver too) and
+        whether the active set retried.
     """
     if solver == SOLVER_ACTIVE_SET:
         x, code, used, active, seconds = _active_set_qp(
             H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
         )
-        return x, code, used, 0, active, 0, seconds
+        return x, code, used, 0, active, 0, seconds, False
     x, code, iters, used, active, exitflag, seconds = _external_answer(
-        solver, H, f, C, lo, hi, x0, act_tol, settings
+        solver, H, f, C, lo, hi, x0, act_tol, settings, work
     )
+    if code == OUTCOME_SOLVER_FAILED:
+        x, code, used, active, retry = _active_set_qp(
+            H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
+        )
+        return x, code, iters, used, active, exitflag, seconds + retry, True
     if not _exact(code) or not unbias or regularization <= 0.0:
-        return x, code, iters, used, active, exitflag, seconds
+        return x, code, iters, used, active, exitflag, seconds, False
     for _ in range(3):
         shifted = f.copy()
         for j in range(r):
             shifted[j] -= regularization * x[j]
         xr, c2, it2, u2, a2, e2, s2 = _external_answer(
-            solver, H, shifted, C, lo, hi, x0, act_tol, settings
+            solver, H, shifted, C, lo, hi, x0, act_tol, settings, work
         )
         iters += it2
         used += u2
@@ -423,7 +402,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
         if step <= 1e-14 * scale:
             break
-    return x, code, iters, used, active, exitflag, seconds
+    return x, code, iters, used, active, exitflag, seconds, False
 
 
 @njit(cache=True)
@@ -452,7 +431,7 @@ def run_cascade(
             it has run out is not started (:data:`CASCADE_TIME_LIMIT` at its level).
         solver: the level-QP solver (:data:`SOLVER_NAMES`): the compiled active
             set, or DAQP or quadprog through their C entry points.
-        settings: the C solver's settings (:func:`solver_settings`), shape (4,).
+        settings: the C solver's settings (:func:`solver_settings`).
 
     Returns:
         ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
@@ -480,6 +459,8 @@ def run_cascade(
     ranks = np.full(L, -1, dtype=np.int64)
     paths = np.zeros(L, dtype=np.int64)
     polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
+    # DAQP's buffers, for the largest level QP: r + m_I variables, held + m_I rows
+    work = _make_workspace(n + M, 2 * M + 1)
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
@@ -619,9 +600,11 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, polished, active, exitflag, seconds = _solve_qp(
-                solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings
+            x, code, used, polished, active, exitflag, seconds, retried = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings, work
             )
+            if retried:
+                paths[k] = PATH_QP_RETRIED
             qp_time += seconds
             qp_calls += 1
             polish[npolish, 0] = k
@@ -704,8 +687,8 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, polished, active, exitflag, seconds = _solve_qp(
-                solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings
+            x, code, used, polished, active, exitflag, seconds, _retried = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings, work
             )
             qp_time += seconds
             qp_calls += 1
