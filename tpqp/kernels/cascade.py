@@ -165,15 +165,16 @@ def solver_settings(solver: str, profile: Any) -> np.ndarray:
     """The C solver's settings buffer for a tolerance profile.
 
     DAQP's ``DAQPSettings`` (:func:`tpqp.kernels.daqp_c.make_settings`) with
-    the primal tolerance and iteration limit of its Python adapter and no
+    the iteration limit of its Python adapter, a primal tolerance of 1e-12
+    (the rows are scaled to norm 1 or less: a constraint DAQP leaves violated
+    by more than round-off costs a polish, see :func:`_on_bounds`) and no
     proximal iterations (``eps_prox = 0``: a level QP is strictly convex, its
     ``epsilon ||z||^2`` term included, and an answer off by the proximal
     tolerance would fail the certificate and cost a polish); no time limit
     per call (the cascade stops at the solve's deadline between QPs).
     quadprog has no settings (the same buffer, unused).
     """
-    primal_tol = min(float(profile.tol), 1e-6)
-    return np.asarray(_daqp_settings(primal_tol, int(profile.max_iter), 0.0, 0.0))
+    return np.asarray(_daqp_settings(1e-12, int(profile.max_iter), 0.0, 0.0))
 
 
 @njit(cache=True)
@@ -305,6 +306,32 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
 
 
 @njit(cache=True)
+def _on_bounds(C, lo, hi, x):
+    """Every row within round-off of its bounds, ``1e-12 (1 + ||C_i|| ||x||_inf) (1 + |b|)``.
+
+    The certificate's primal tolerance (the polish's, ``1e-9``) is meant for a
+    polished point, exact on its working set: a C solver's answer accepted
+    with a row ``1e-8`` past its bound leaves a held row by that much, and a
+    lower level gains its square root on a degenerate stack. A certified answer
+    must be as exact as a polished one; otherwise it is polished.
+    """
+    m, n = C.shape
+    x_inf = np.abs(x).max() if n else 0.0
+    for i in range(m):
+        v = 0.0
+        c = 0.0
+        for j in range(n):
+            v += C[i, j] * x[j]
+            c += C[i, j] * C[i, j]
+        t = 1e-12 * (1.0 + np.sqrt(c) * x_inf)
+        if np.isfinite(lo[i]) and lo[i] - v > t * (1.0 + abs(lo[i])):
+            return False
+        if np.isfinite(hi[i]) and v - hi[i] > t * (1.0 + abs(hi[i])):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     """One call of a C solver, then its certificate or the polish.
 
@@ -328,7 +355,7 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     for j in range(x.shape[0]):
         if not np.isfinite(x[j]):
             return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
-    if _certify_kkt(H, f, C, lo, hi, x, lam)[0]:
+    if _certify_kkt(H, f, C, lo, hi, x, lam)[0] and _on_bounds(C, lo, hi, x):
         active = 0
         for i in range(lam.shape[0]):
             if lam[i] != 0.0:
