@@ -151,7 +151,7 @@ def first_call() -> None:
 
     cache = Path(kernels.__file__).parent / "__pycache__"
     for entry in cache.glob("*.nb[ic]"):
-        if entry.name.startswith(("cascade.", "levelqp.")):
+        if entry.name.startswith(("cascade.", "levelqp.", "daqp_c.", "quadprog_c.")):
             entry.unlink()
     for label in ("compile (empty cache)", "cache load"):
         out = subprocess.run(

@@ -275,7 +275,8 @@ def test_qp_time_and_calls_count_every_solver_call(monkeypatch):
 
     monkeypatch.setattr(HierarchicalQP, "_run", counted)
     levels = mixed_stack(np.random.default_rng(5), levels=5)
-    solution = tpqp.solve(levels, "hqp-daqp")
+    # the Python cascade (kernel="numba" runs hqp-daqp compiled, without _run)
+    solution = tpqp.solve(levels, "hqp-daqp", kernel="numpy")
     assert solution.qp_calls == len(calls) > 0
     assert solution.qp_time > 0.0
     assert solution.qp_time <= solution.solve_time
@@ -313,8 +314,11 @@ def test_numba_and_numpy_polish_agree_on_random_stacks():
     """The Python cascade over daqp with the compiled and the numpy polish (the whole
     compiled cascade of ``hqp`` is checked in tests/test_kernels_cascade.py)."""
     rng = np.random.default_rng(6)
-    numba_solver = tpqp.Solver("hqp-daqp", on_failure="return", kernel="numba")
-    numpy_solver = tpqp.Solver("hqp-daqp", on_failure="return", kernel="numpy")
+    # daqp for every level given as a mapping: the Python cascade (a solver name would
+    # run the compiled cascade with kernel="numba")
+    python = {"solver": {"default": "daqp"}, "fallback": None, "on_failure": "return"}
+    numba_solver = tpqp.Solver("hqp", kernel="numba", **python)
+    numpy_solver = tpqp.Solver("hqp", kernel="numpy", **python)
     for _ in range(60):
         levels = mixed_stack(rng)
         a, b = numba_solver.solve(levels), numpy_solver.solve(levels)
