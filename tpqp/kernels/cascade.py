@@ -43,10 +43,12 @@ from . import daqp_c as _daqp_c
 from . import quadprog_c as _quadprog_c
 from .daqp_c import certify_kkt as _certify_kkt
 from .daqp_c import make_settings as _daqp_settings
-from .daqp_c import make_workspace as _make_workspace
+from .daqp_c import make_workspace as _daqp_workspace
 from .daqp_c import solve_dense as _daqp_dense
 from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
+from .quadprog_c import make_workspace as _quadprog_workspace
+from .quadprog_c import solve_dense as _quadprog_dense
 
 __all__ = [
     "CASCADE_FAILURES",
@@ -120,25 +122,14 @@ else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, 
 # DAQP (tpqp/kernels/daqp_c.py) and quadprog (tpqp/kernels/quadprog_c.py) are
 # called through their C entry points when their binding modules verified the
 # installed library (``AVAILABLE``); the backend keeps a solver that is not
-# bound on its Python path. DAQP's unbound ``solve_dense`` answers with an exit
-# flag, never a point; quadprog's unbound one is not referenced here.
+# bound on its Python path (an unbound solver answers with an exit flag, never a
+# point). numba's cache does not follow the functions a cached function calls:
+# the functions below that call a C solver are cached only where both are bound,
+# so a process without one compiles the refusal instead of loading a call into
+# a library it lacks.
 DAQP_AVAILABLE = bool(_daqp_c.AVAILABLE)
 QUADPROG_AVAILABLE = bool(_quadprog_c.AVAILABLE)
-
-if QUADPROG_AVAILABLE:
-    from .quadprog_c import solve_dense as _quadprog_dense
-
-    @njit(cache=True)
-    def _quadprog_solve(H, f, C, lo, hi):  # pragma: no cover - compiled
-        """Solve with quadprog's ``qpgen2_``: ``(x, lam, status, iterations)``, 0 solved."""
-        return _quadprog_dense(H, f, C, lo, hi)
-
-else:
-
-    @njit(cache=True)
-    def _quadprog_solve(H, f, C, lo, hi):  # pragma: no cover - compiled
-        """No quadprog binding: status 2 ("other"), no answer."""
-        return np.full(H.shape[0], np.nan), np.full(C.shape[0], np.nan), 2, 0
+_CACHE = DAQP_AVAILABLE and QUADPROG_AVAILABLE
 
 
 #: level-QP solver codes of :func:`run_cascade`
@@ -331,25 +322,26 @@ def _on_bounds(C, lo, hi, x):
     return True
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     """One call of a C solver, then its certificate or the polish.
 
     Returns ``(x, outcome, solver_iterations, polish_iterations, active,
     exitflag, seconds)``; ``seconds`` is the time inside the C call only.
     """
-    problem, result, xbuf, lbuf, sense = work
+    problem, result, xbuf, lbuf, sense = work[0]
+    fwork, iwork, qx, qlam = work[1]
     t0 = _now()
     if solver == SOLVER_DAQP:
         xv, lam, exitflag, iters = _daqp_dense(
             H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense
         )
         solved = exitflag == 1 or exitflag == 2
-    else:
-        xv, lam, exitflag, iters = _quadprog_solve(H, f, C, lo, hi)
+    else:  # no margin: quadprog's "no solution" on dependent tight rows is retried below
+        xv, lam, exitflag, iters = _quadprog_dense(H, f, C, lo, hi, fwork, iwork, qx, qlam, 0.0)
         solved = exitflag == 0
     seconds = _now() - t0
-    x = xv.copy()  # DAQP's answer is a view of the reused buffer
+    x = xv.copy()  # the answer is a view of the reused buffer
     if not solved:
         return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
     for j in range(x.shape[0]):
@@ -369,7 +361,7 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     return xp, code, iters, used, active, exitflag, seconds
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings, work):
     """Solve a level QP with the chosen solver; every answer exact and KKT-checked.
 
@@ -432,7 +424,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
     return x, code, iters, used, active, exitflag, seconds, False
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
     hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings,
@@ -486,8 +478,8 @@ def run_cascade(
     ranks = np.full(L, -1, dtype=np.int64)
     paths = np.zeros(L, dtype=np.int64)
     polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
-    # DAQP's buffers, for the largest level QP: r + m_I variables, held + m_I rows
-    work = _make_workspace(n + M, 2 * M + 1)
+    # the C solvers' buffers, for the largest level QP: r + m_I variables, held + m_I rows
+    work = (_daqp_workspace(n + M, 2 * M + 1), _quadprog_workspace(n + M, 2 * M + 1))
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
