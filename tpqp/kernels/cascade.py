@@ -34,16 +34,30 @@ loads the machine code on first call); ``import tpqp`` never imports it.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from numba import njit, types
 
-from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
+from . import daqp_c as _daqp_c
+from . import quadprog_c as _quadprog_c
+from .daqp_c import certify_kkt as _certify_kkt
+from .daqp_c import make_settings as _daqp_settings
+from .daqp_c import make_workspace as _daqp_workspace
+from .daqp_c import solve_dense as _daqp_dense
+from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
+from .quadprog_c import make_workspace as _quadprog_workspace
+from .quadprog_c import solve_dense as _quadprog_dense
 
 __all__ = [
     "CASCADE_FAILURES",
+    "DAQP_AVAILABLE",
+    "OUTCOMES",
     "PATH_NAMES",
+    "QUADPROG_AVAILABLE",
+    "RECORD_COLUMNS",
+    "SOLVER_CODES",
     "run_cascade",
 ]
 
@@ -54,13 +68,16 @@ PATH_CLOSED = 2
 PATH_SATISFIED = 3
 PATH_NO_FREEDOM = 4
 PATH_QP = 5
+PATH_QP_RETRIED = 6
+#: ``{solver}``: the level-QP solver's name (:data:`SOLVER_NAMES`)
 PATH_NAMES = {
     PATH_NONE: "",
     PATH_EMPTY: "empty",
     PATH_CLOSED: "closed-form",
     PATH_SATISFIED: "satisfied",
     PATH_NO_FREEDOM: "no freedom",
-    PATH_QP: "qp:active-set",
+    PATH_QP: "qp:{solver}",
+    PATH_QP_RETRIED: "qp:{solver}->active-set",
 }
 
 #: status codes of :func:`run_cascade`
@@ -72,7 +89,7 @@ CASCADE_NOT_FINITE = 4
 CASCADE_TIME_LIMIT = 5
 CASCADE_FAILURES = {
     CASCADE_HARD_VIOLATED: "hard level violated",
-    CASCADE_QP_FAILED: "active-set QP not certified",
+    CASCADE_QP_FAILED: "QP not certified",
     CASCADE_LEFT_HELD: "answer leaves the held constraints",
     CASCADE_NOT_FINITE: "non-finite point",
     CASCADE_TIME_LIMIT: "no time left for the QP",
@@ -99,6 +116,62 @@ else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, 
     @njit(cache=True)
     def _now() -> float:  # pragma: no cover - compiled
         return 0.0
+
+
+# --- the C level-QP solvers ---------------------------------------------------
+# DAQP (tpqp/kernels/daqp_c.py) and quadprog (tpqp/kernels/quadprog_c.py) are
+# called through their C entry points when their binding modules verified the
+# installed library (``AVAILABLE``); the backend keeps a solver that is not
+# bound on its Python path (an unbound solver answers with an exit flag, never a
+# point). numba's cache does not follow the functions a cached function calls:
+# the functions below that call a C solver are cached only where both are bound,
+# so a process without one compiles the refusal instead of loading a call into
+# a library it lacks.
+DAQP_AVAILABLE = bool(_daqp_c.AVAILABLE)
+QUADPROG_AVAILABLE = bool(_quadprog_c.AVAILABLE)
+_CACHE = DAQP_AVAILABLE and QUADPROG_AVAILABLE
+
+
+#: level-QP solver codes of :func:`run_cascade`
+SOLVER_ACTIVE_SET = 0
+SOLVER_DAQP = 1
+SOLVER_QUADPROG = 2
+SOLVER_NAMES = {SOLVER_ACTIVE_SET: "active-set", SOLVER_DAQP: "daqp", SOLVER_QUADPROG: "quadprog"}
+SOLVER_CODES = {name: code for code, name in SOLVER_NAMES.items()}
+
+#: outcomes of a level QP beyond the polish codes: a C solver's answer that its
+#: own multipliers certify (no polish), and a C solver that returned no answer
+OUTCOME_CERTIFIED = 20
+OUTCOME_SOLVER_FAILED = 21
+OUTCOMES = {
+    **POLISH_CODES,
+    OUTCOME_CERTIFIED: "certified: the solver's multipliers pass the KKT check",
+    OUTCOME_SOLVER_FAILED: "rejected: the solver returned no answer",
+}
+#: the columns of :func:`run_cascade`'s per-QP records
+RECORD_COLUMNS = ("level", "outcome", "iterations", "active", "moved", "polish", "exitflag")
+
+
+def solver_settings(solver: str, profile: Any) -> np.ndarray:
+    """The C solver's settings buffer for a tolerance profile.
+
+    DAQP's ``DAQPSettings`` (:func:`tpqp.kernels.daqp_c.make_settings`) with
+    the iteration limit of its Python adapter, a primal tolerance of 1e-12
+    (the rows are scaled to norm 1 or less: a constraint DAQP leaves violated
+    by more than round-off costs a polish, see :func:`_on_bounds`) and no
+    proximal iterations (``eps_prox = 0``: a level QP is strictly convex, its
+    ``epsilon ||z||^2`` term included, and an answer off by the proximal
+    tolerance would fail the certificate and cost a polish); no time limit
+    per call (the cascade stops at the solve's deadline between QPs).
+    quadprog has no settings (the same buffer, unused).
+    """
+    return np.asarray(_daqp_settings(1e-12, int(profile.max_iter), 0.0, 0.0))
+
+
+@njit(cache=True)
+def _exact(code):
+    """An outcome that is an exact, KKT-checked optimum."""
+    return code == POLISH_OK or code == POLISH_ACTIVE_SET or code == OUTCOME_CERTIFIED
 
 
 @njit(cache=True)
@@ -192,16 +265,18 @@ def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
 
 
 @njit(cache=True)
-def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
-    """Solve a level QP from its feasible start; ``(x, code, iterations, active)``.
+def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
+    """Solve a level QP from its feasible start by the compiled active set.
 
     The primal active-set method of ``polish_qp`` from ``x0`` (its phase 2 at
     once: rounds of phase 1 from the working set at ``x0`` cost 10-20 % more
     on the benchmark stacks), then, on a level QP (``unbias``), up to three
     proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
     the Python path's polish does; a round that cannot be certified is not
-    taken.
+    taken. Returns ``(x, outcome, iterations, active, seconds)``: the whole
+    call is the QP solver's time.
     """
+    t0 = _now()
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
     x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 0, iterations)
     if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and unbias and regularization > 0.0:
@@ -218,13 +293,141 @@ def _solve_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
             scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
             if step <= 1e-14 * scale:
                 break
-    return x, code, used, active
+    return x, code, used, active, _now() - t0
 
 
 @njit(cache=True)
+def _on_bounds(C, lo, hi, x):
+    """Every row within round-off of its bounds, ``1e-12 (1 + ||C_i|| ||x||_inf) (1 + |b|)``.
+
+    The certificate's primal tolerance (the polish's, ``1e-9``) is meant for a
+    polished point, exact on its working set: a C solver's answer accepted
+    with a row ``1e-8`` past its bound leaves a held row by that much, and a
+    lower level gains its square root on a degenerate stack. A certified answer
+    must be as exact as a polished one; otherwise it is polished.
+    """
+    m, n = C.shape
+    x_inf = np.abs(x).max() if n else 0.0
+    for i in range(m):
+        v = 0.0
+        c = 0.0
+        for j in range(n):
+            v += C[i, j] * x[j]
+            c += C[i, j] * C[i, j]
+        t = 1e-12 * (1.0 + np.sqrt(c) * x_inf)
+        if np.isfinite(lo[i]) and lo[i] - v > t * (1.0 + abs(lo[i])):
+            return False
+        if np.isfinite(hi[i]) and v - hi[i] > t * (1.0 + abs(hi[i])):
+            return False
+    return True
+
+
+@njit(cache=_CACHE)
+def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
+    """One call of a C solver, then its certificate or the polish.
+
+    Returns ``(x, outcome, solver_iterations, polish_iterations, active,
+    exitflag, seconds)``; ``seconds`` is the time inside the C call only.
+    """
+    problem, result, xbuf, lbuf, sense = work[0]
+    fwork, iwork, qx, qlam = work[1]
+    t0 = _now()
+    if solver == SOLVER_DAQP:
+        xv, lam, exitflag, iters = _daqp_dense(
+            H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense
+        )
+        solved = exitflag == 1 or exitflag == 2
+    else:  # no margin: quadprog's "no solution" on dependent tight rows is retried below
+        xv, lam, exitflag, iters = _quadprog_dense(H, f, C, lo, hi, fwork, iwork, qx, qlam, 0.0)
+        solved = exitflag == 0
+    seconds = _now() - t0
+    x = xv.copy()  # the answer is a view of the reused buffer
+    if not solved:
+        return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
+    for j in range(x.shape[0]):
+        if not np.isfinite(x[j]):
+            return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
+    if _certify_kkt(H, f, C, lo, hi, x, lam)[0] and _on_bounds(C, lo, hi, x):
+        active = 0
+        for i in range(lam.shape[0]):
+            if lam[i] != 0.0:
+                active += 1
+        return x, OUTCOME_CERTIFIED, iters, 0, active, exitflag, seconds
+    rounds = 8  # then the primal active set from x0 finishes, as the Python path's polish
+    limit = 20 * (C.shape[0] + H.shape[0]) + 20
+    xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, limit)
+    if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+        return x0, code, iters, used, active, exitflag, seconds
+    return xp, code, iters, used, active, exitflag, seconds
+
+
+@njit(cache=_CACHE)
+def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings, work):
+    """Solve a level QP with the chosen solver; every answer exact and KKT-checked.
+
+    ``SOLVER_ACTIVE_SET``: :func:`_active_set_qp`. A C solver (DAQP, quadprog):
+    its answer is accepted when its own multipliers pass the KKT certificate,
+    otherwise polished from it (``polish_qp``), otherwise rejected; on a level
+    QP (``unbias``) up to three proximal rounds ``f - epsilon [z_j; 0]``, each
+    solved by the same solver and certified (or polished) the same way, remove
+    the Tikhonov bias as the Python path's ``_unbiased`` does (a round that
+    cannot be certified is not taken). The rounds by the solver, not by the
+    polish as ``_unbiased`` does: on the benchmark stacks they cost 0.65-0.8x
+    as much (the polish's QR and working-set checks against one cold
+    solver call) and end within 4e-10 of the numpy reference's point. A C
+    solver that returns no answer
+    (dual active sets call some feasible, degenerate level QPs infeasible:
+    ``x0`` is feasible by construction) is retried by the compiled active set
+    from ``x0``, the Python path's proximal retry in one compiled step.
+
+    Returns:
+        ``(x, outcome, iterations, polish_iterations, active, exitflag,
+        seconds, retried)``: the point (``x0`` on a rejection), the outcome of
+        the first answer (:data:`OUTCOMES`), the solver's iterations, the
+        polish's (or the retry's) iterations, the final active-set size, the
+        solver's last exit flag (0 for the active set), the time spent inside
+        the solver calls (the retry's included: it is a QP solver too) and
+        whether the active set retried.
+    """
+    if solver == SOLVER_ACTIVE_SET:
+        x, code, used, active, seconds = _active_set_qp(
+            H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
+        )
+        return x, code, used, 0, active, 0, seconds, False
+    x, code, iters, used, active, exitflag, seconds = _external_answer(
+        solver, H, f, C, lo, hi, x0, act_tol, settings, work
+    )
+    if code == OUTCOME_SOLVER_FAILED:
+        x, code, used, active, retry = _active_set_qp(
+            H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
+        )
+        return x, code, iters, used, active, exitflag, seconds + retry, True
+    if not _exact(code) or not unbias or regularization <= 0.0:
+        return x, code, iters, used, active, exitflag, seconds, False
+    for _ in range(3):
+        shifted = f.copy()
+        for j in range(r):
+            shifted[j] -= regularization * x[j]
+        xr, c2, it2, u2, a2, e2, s2 = _external_answer(
+            solver, H, shifted, C, lo, hi, x0, act_tol, settings, work
+        )
+        iters += it2
+        used += u2
+        seconds += s2
+        if not _exact(c2):
+            break
+        step = np.abs(xr - x).max() if xr.shape[0] else 0.0
+        x, active, exitflag = xr, a2, e2
+        scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
+        if step <= 1e-14 * scale:
+            break
+    return x, code, iters, used, active, exitflag, seconds, False
+
+
+@njit(cache=_CACHE)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
-    hold_margin, act_tol, held_tol, certify_tol, time_left,
+    hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings,
 ):  # fmt: skip
     """Run the exact cascade on packed levels (see the module docstring).
 
@@ -245,6 +448,9 @@ def run_cascade(
         certify_tol: largest violation of a hard level that counts as feasible.
         time_left: what is left of the solve's time limit [s]; a QP due after
             it has run out is not started (:data:`CASCADE_TIME_LIMIT` at its level).
+        solver: the level-QP solver (:data:`SOLVER_NAMES`): the compiled active
+            set, or DAQP or quadprog through their C entry points.
+        settings: the C solver's settings (:func:`solver_settings`).
 
     Returns:
         ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
@@ -253,9 +459,12 @@ def run_cascade(
         minimum-norm step or none), a value that goes with the status (the
         hard violation, or the polish code of a failed QP), each level's rank
         (-1 if not reached) and path code (:data:`PATH_NAMES`), the number of
-        QPs solved, the time spent in them [s], and one row per QP: level (-1
-        for the minimum-norm step), polish code, iterations, final working-set
-        size, and how far the answer is from the feasible start.
+        QPs solved, the time spent inside the QP solver calls [s] (a C
+        solver's certificate and the polish are not in it; the active set is
+        the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1
+        for the minimum-norm step), outcome (:data:`OUTCOMES`), solver
+        iterations, final working-set size, how far the answer is from the
+        feasible start, polish iterations and the solver's exit flag.
     """
     t_end = _now() + time_left
     M, n = J.shape
@@ -268,7 +477,9 @@ def run_cascade(
     nh = 0
     ranks = np.full(L, -1, dtype=np.int64)
     paths = np.zeros(L, dtype=np.int64)
-    polish = np.zeros((L + 1, 5))
+    polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
+    # the C solvers' buffers, for the largest level QP: r + m_I variables, held + m_I rows
+    work = (_daqp_workspace(n + M, 2 * M + 1), _quadprog_workspace(n + M, 2 * M + 1))
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
@@ -405,22 +616,25 @@ def run_cascade(
             x0 = np.zeros(nx)
             for i in range(mi):
                 x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
-            t0 = _now()
-            if t0 >= t_end:
+            if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, active = _solve_qp(
-                H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r
+            x, code, used, polished, active, exitflag, seconds, retried = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings, work
             )
-            qp_time += _now() - t0
+            if retried:
+                paths[k] = PATH_QP_RETRIED
+            qp_time += seconds
             qp_calls += 1
             polish[npolish, 0] = k
             polish[npolish, 1] = code
             polish[npolish, 2] = used
             polish[npolish, 3] = active
             polish[npolish, 4] = np.abs(x - x0).max() if nx else 0.0
+            polish[npolish, 5] = polished
+            polish[npolish, 6] = exitflag
             npolish += 1
-            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+            if not _exact(code):
                 return (y, CASCADE_QP_FAILED, k, float(code), ranks, paths, qp_calls,
                         qp_time, polish[:npolish])  # fmt: skip
             y_new = y + Z @ np.ascontiguousarray(x[:r])
@@ -489,20 +703,23 @@ def run_cascade(
             H = np.eye(r)
             f = Z.T @ y
             x0 = np.zeros(r)
-            t0 = _now()
-            if t0 >= t_end:
+            if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, active = _solve_qp(H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r)
-            qp_time += _now() - t0
+            x, code, used, polished, active, exitflag, seconds, _retried = _solve_qp(
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings, work
+            )
+            qp_time += seconds
             qp_calls += 1
             polish[npolish, 0] = -1
             polish[npolish, 1] = code
             polish[npolish, 2] = used
             polish[npolish, 3] = active
             polish[npolish, 4] = np.abs(x).max()
+            polish[npolish, 5] = polished
+            polish[npolish, 6] = exitflag
             npolish += 1
-            if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+            if not _exact(code):
                 return (y, CASCADE_QP_FAILED, -1, float(code), ranks, paths, qp_calls,
                         qp_time, polish[:npolish])  # fmt: skip
             y_new = y + Z @ x
