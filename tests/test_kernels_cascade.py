@@ -285,4 +285,41 @@ def test_warmup_compiles_the_cascade_kernel(solvers):
 
     assert run_cascade.signatures  # compiled (or loaded from the cache) by the fixture
     tpqp.Solver("hqp", kernel="numpy").backend.warmup()  # a no-op
-    tpqp.Solver("hqp-daqp").backend.warmup()  # the compiled polish only
+    tpqp.Solver("hqp-daqp").backend.warmup()  # its compiled cascade over DAQP
+
+
+def test_cached_kernels_serve_an_installation_without_the_c_solvers(solvers):
+    """The machine code is the same with and without DAQP/quadprog bound.
+
+    In a fresh process where both bindings refuse the installed versions, the
+    cascade is loaded from the cache this test process filled (no compile:
+    every signature a cache hit), ``hqp`` solves there as here, and
+    ``hqp-daqp`` takes its Python path. Before, the kernels calling a C solver
+    were cached only where both were bound: a machine without one recompiled
+    them (minutes) in every process.
+    """
+    levels = stack_of_tasks(2)
+    here = solvers[0].solve(levels).ydot
+    code = (
+        "import importlib.metadata as m\n"
+        "real = m.version\n"
+        "m.version = lambda name: '0.0.1' if name in ('daqp', 'quadprog') else real(name)\n"
+        "import numpy as np, tpqp\n"
+        "from tpqp.problems import stack_of_tasks\n"
+        "from tpqp.kernels import cascade\n"
+        "assert not cascade.DAQP_AVAILABLE and not cascade.QUADPROG_AVAILABLE\n"
+        "levels = stack_of_tasks(2)\n"
+        "s = tpqp.Solver('hqp'); s.backend.warmup()\n"
+        "ydot = s.solve(levels).ydot\n"
+        "stats = cascade.run_cascade.stats\n"
+        "assert sum(stats.cache_misses.values()) == 0, stats\n"
+        "assert sum(stats.cache_hits.values()) >= 1, stats\n"
+        "other = tpqp.Solver('hqp-daqp')\n"
+        "assert not other.backend.compiled or other.backend._compiled_kernel() is None\n"
+        "assert other.solve(levels).ok\n"
+        "print(' '.join(repr(float(v)) for v in ydot))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    there = np.array([float(v) for v in done.stdout.split()])
+    np.testing.assert_array_equal(there, here)

@@ -668,26 +668,23 @@ class HierarchicalQP(Backend):
         (once per install: the machine code is cached next to the module), a
         fresh process then imports numba and loads the cache in a few seconds
         (``benchmarks/bench_cascade.py --compile``). A no-op with
-        ``kernel="numpy"`` or ``polish=False``. For ``hqp-daqp`` and
+        ``kernel="numpy"``. For ``hqp-daqp`` and
         ``hqp-quadprog`` it also decides whether the compiled cascade can call
         the solver's C library (:attr:`compiled` is False afterwards if not).
         """
-        if self.kernel != "numba" or not self.polish:
+        if self.kernel != "numba":
             return
-        # a box, a conflicting equality level and a band: every kind of step runs
-        levels = [
-            Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], hard=True),
-            Level(np.array([[1.0, 1.0]]), [3.0]),
-            Level(np.array([[1.0, -1.0]]), lower=[0.5], upper=[0.7]),
-        ]
         if self.compiled and self._compiled_kernel() is not None:
+            # a box, a conflicting equality level and a band: every kind of step runs
+            levels = [
+                Level(np.eye(2), lower=[-1.0, -1.0], upper=[1.0, 1.0], hard=True),
+                Level(np.array([[1.0, 1.0]]), [3.0]),
+                Level(np.array([[1.0, -1.0]]), lower=[0.5], upper=[0.7]),
+            ]
             self._deadline = time.perf_counter() + self.profile.time_limit
             self._solve_compiled(levels, 2)
-        else:
-            polish = self._polish_function()
-            H, f = np.eye(2), np.array([-2.0, 0.0])
-            C, lo, hi = np.eye(2), np.array([-1.0, -1.0]), np.array([1.0, 1.0])
-            polish(H, f, C, lo, hi, np.zeros(2), np.zeros(2), 1e-9, 8, 60)
+        else:  # the Python cascade's compiled steps and polish (tpqp/kernels/steps.py)
+            self._kernel_steps()
 
     def _compiled_kernel(self) -> Any:
         """The compiled cascade, or None if the chosen C solver is not bound.

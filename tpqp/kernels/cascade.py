@@ -123,13 +123,11 @@ else:  # no clock_gettime (Windows): QP time is not measured inside the kernel, 
 # called through their C entry points when their binding modules verified the
 # installed library (``AVAILABLE``); the backend keeps a solver that is not
 # bound on its Python path (an unbound solver answers with an exit flag, never a
-# point). numba's cache does not follow the functions a cached function calls:
-# the functions below that call a C solver are cached only where both are bound,
-# so a process without one compiles the refusal instead of loading a call into
-# a library it lacks.
+# point). The machine code is the same with or without them (an unbound
+# solver's symbol resolves to a stub that answers "unavailable", see the binding
+# modules), so the kernels are cached on every installation.
 DAQP_AVAILABLE = bool(_daqp_c.AVAILABLE)
 QUADPROG_AVAILABLE = bool(_quadprog_c.AVAILABLE)
-_CACHE = DAQP_AVAILABLE and QUADPROG_AVAILABLE
 
 
 #: level-QP solver codes of :func:`run_cascade`
@@ -322,7 +320,7 @@ def _on_bounds(C, lo, hi, x):
     return True
 
 
-@njit(cache=_CACHE)
+@njit(cache=True)
 def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     """One call of a C solver, then its certificate or the polish.
 
@@ -361,7 +359,7 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     return xp, code, iters, used, active, exitflag, seconds
 
 
-@njit(cache=_CACHE)
+@njit(cache=True)
 def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, settings, work):
     """Solve a level QP with the chosen solver; every answer exact and KKT-checked.
 
@@ -424,7 +422,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
     return x, code, iters, used, active, exitflag, seconds, False
 
 
-@njit(cache=_CACHE)
+@njit(cache=True)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
     hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings,

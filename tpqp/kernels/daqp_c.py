@@ -47,11 +47,12 @@ distribution (``csrc/include/types.h`` and ``csrc/include/api.h``):
 Any other daqp version, a platform with other sizes, or a wheel whose
 ``daqp_default_settings`` does not write the defaults at those offsets leaves
 :data:`AVAILABLE` false with the reason in :data:`REASON`; :func:`solve_dense`
-then returns :data:`EXIT_UNAVAILABLE` without calling anything, and callers
-take their Python path. numba's cache does not follow the functions a cached
-function calls, so :func:`solve_dense` is cached only where DAQP is bound; a
-cached kernel that calls it must be called only when :data:`AVAILABLE` is
-true.
+then returns :data:`EXIT_UNAVAILABLE` without calling DAQP, and callers
+take their Python path. The compiled code is the same either way, so numba's
+cache serves every installation: the symbol ``daqp_quadprog`` is resolved when
+the machine code is loaded, to DAQP's function where it is bound and otherwise
+to a stub registered under that name (``llvmlite.binding.add_symbol``) that
+only writes :data:`EXIT_UNAVAILABLE` into the result's exit flag.
 
 **Infinite bounds.** DAQP's own default lower bound is ``-1e30``
 (``DAQP_INF``) and its sources compare bounds against ``+-DAQP_INF``; IEEE
@@ -132,6 +133,7 @@ SENSE_EQUALITY = 5
 _PROBLEM_BYTES = 80
 _SETTINGS_BYTES = 136
 _RESULT_BYTES = 64
+_RESULT_EXITFLAG = 32  # the byte offset of DAQPResult.exitflag
 
 # daqp 0.11.0 defaults (constants.h, set by daqp_default_settings in api.c)
 _DEFAULT_PRIMAL_TOL = 1e-6
@@ -335,28 +337,31 @@ def make_workspace(n, m):
     return problem, result, x, lam, sense
 
 
-# numba's cache does not follow the functions a cached function calls: the
-# functions that call DAQP are cached only where DAQP is bound, so a process
-# without it compiles the refusal instead of loading a call into DAQP
-_CACHE = AVAILABLE
-
-if AVAILABLE:
-    _daqp_quadprog = types.ExternalFunction(
-        "daqp_quadprog", types.void(types.voidptr, types.voidptr, types.voidptr)
-    )
-
-    @njit(cache=_CACHE)
-    def _call(problem, result, settings):  # pragma: no cover - compiled
-        _daqp_quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
-
-else:
-
-    @njit(cache=_CACHE)
-    def _call(problem, result, settings):  # pragma: no cover - compiled
-        result.view(np.int32)[8] = EXIT_UNAVAILABLE
+_STUB_TYPE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
 
 
-@njit(cache=_CACHE)
+@_STUB_TYPE
+def _unavailable(result, problem, settings):  # pragma: no cover - called from C
+    """``daqp_quadprog`` where DAQP is not bound: the exit flag says so."""
+    ctypes.c_int32.from_address(result + _RESULT_EXITFLAG).value = EXIT_UNAVAILABLE
+
+
+if not AVAILABLE:  # the cached machine code links to this stub instead of DAQP
+    from llvmlite import binding as _binding
+
+    _binding.add_symbol("daqp_quadprog", ctypes.cast(_unavailable, ctypes.c_void_p).value)
+
+_daqp_quadprog = types.ExternalFunction(
+    "daqp_quadprog", types.void(types.voidptr, types.voidptr, types.voidptr)
+)
+
+
+@njit(cache=True)
+def _call(problem, result, settings):  # pragma: no cover - compiled
+    _daqp_quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
+
+
+@njit(cache=True)
 def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``daqp_quadprog`` call.
 

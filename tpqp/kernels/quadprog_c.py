@@ -23,10 +23,12 @@ the same as in github.com/quadprog/quadprog at commit b1391f0). With another
 quadprog version, no quadprog, or a library that does not export ``qpgen2_``
 (a Windows DLL exports only the symbols marked for export), :data:`AVAILABLE` is
 False and :data:`REASON` says why; callers check it and use their Python path
-(:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE` without a call).
-numba's cache does not follow the functions a cached function calls, so
-:func:`solve_dense` is cached only where ``qpgen2_`` is bound; a cached kernel
-that calls it must be called only when :data:`AVAILABLE` is true.
+(:func:`solve_dense` then returns :data:`STATUS_UNAVAILABLE` without calling
+quadprog). The compiled code is the same either way, so numba's cache serves
+every installation: the symbol ``qpgen2_`` is resolved when the machine code is
+loaded, to quadprog's routine where it is bound and otherwise to a stub
+registered under that name (``llvmlite.binding.add_symbol``) that returns
+:data:`STATUS_UNAVAILABLE`.
 
 quadprog's limits are kept, not hidden: it needs ``H`` positive definite
 (status 2 otherwise: regularize first), and it may report "no solution"
@@ -53,6 +55,7 @@ imports it.
 
 from __future__ import annotations
 
+import ctypes
 import importlib.metadata
 import importlib.util
 
@@ -179,41 +182,45 @@ def make_workspace(n, m):  # pragma: no cover - compiled
     return fwork, iwork, x, lam
 
 
-# numba's cache does not follow the functions a cached function calls: the
-# functions that call qpgen2_ are cached only where it is bound, so a process
-# without it compiles the refusal instead of loading a call into quadprog
-_CACHE = AVAILABLE
-
-if AVAILABLE:
-
-    @njit(cache=_CACHE)
-    def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
-        return _qpgen2(  # type: ignore[call-overload]
-            G.ctypes.data,
-            av.ctypes.data,
-            n,
-            xv.ctypes.data,
-            lagr.ctypes.data,
-            obj.ctypes.data,
-            Cq.ctypes.data,
-            bv.ctypes.data,
-            q,
-            meq,
-            iact.ctypes.data,
-            nact.ctypes.data,
-            it.ctypes.data,
-            work.ctypes.data,
-            0,
-        )
-
-else:  # never linked against the missing symbol
-
-    @njit(cache=_CACHE)
-    def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
-        return STATUS_UNAVAILABLE
+_STUB_TYPE = ctypes.CFUNCTYPE(ctypes.c_int32, *([ctypes.c_void_p] * 2 + [ctypes.c_int32]
+                              + [ctypes.c_void_p] * 5 + [ctypes.c_int32] * 2
+                              + [ctypes.c_void_p] * 4 + [ctypes.c_int32]))  # fmt: skip
 
 
-@njit(cache=_CACHE)
+@_STUB_TYPE
+def _unavailable(*args):  # pragma: no cover - called from C
+    """``qpgen2_`` where quadprog is not bound."""
+    return STATUS_UNAVAILABLE
+
+
+if not AVAILABLE:  # the cached machine code links to this stub instead of quadprog
+    from llvmlite import binding as _binding
+
+    _binding.add_symbol("qpgen2_", ctypes.cast(_unavailable, ctypes.c_void_p).value)
+
+
+@njit(cache=True)
+def _call(G, av, n, xv, lagr, obj, Cq, bv, q, meq, iact, nact, it, work):  # pragma: no cover
+    return _qpgen2(  # type: ignore[call-overload]
+        G.ctypes.data,
+        av.ctypes.data,
+        n,
+        xv.ctypes.data,
+        lagr.ctypes.data,
+        obj.ctypes.data,
+        Cq.ctypes.data,
+        bv.ctypes.data,
+        q,
+        meq,
+        iact.ctypes.data,
+        nact.ctypes.data,
+        it.ctypes.data,
+        work.ctypes.data,
+        0,
+    )
+
+
+@njit(cache=True)
 def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam, margin=0.0):  # pragma: no cover - compiled
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``qpgen2_`` call.
 
