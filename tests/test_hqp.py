@@ -402,9 +402,7 @@ def test_compiled_glue_and_numpy_glue_give_the_same_answers(solver):
     1e-9 (``ydot`` itself is unique only on non-degenerate levels)."""
     profile = SOLVERS[solver][0]
     compiled = tpqp.Solver(f"hqp-{solver}", profile=profile, on_failure="return")
-    reference = tpqp.Solver(
-        f"hqp-{solver}", profile=profile, on_failure="return", kernel="numpy"
-    )
+    reference = tpqp.Solver(f"hqp-{solver}", profile=profile, on_failure="return", kernel="numpy")
     assert compiled.backend.kernel == "numba"  # the default
     for levels in STACKS[:20]:
         a, b = compiled.solve(levels), reference.solve(levels)

@@ -614,8 +614,9 @@ def test_native_osqp_gives_qpsolvers_answers():
         np.testing.assert_array_equal(a.x, b.x)
     C = np.ones((2, 1))
     lo, hi = np.array([1.0, -np.inf]), np.array([np.inf, 0.0])  # x >= 1 and x <= 0
-    a, b = native.solve(np.eye(1), np.zeros(1), C, lo, hi), generic.solve(
-        np.eye(1), np.zeros(1), C, lo, hi
+    a, b = (
+        native.solve(np.eye(1), np.zeros(1), C, lo, hi),
+        generic.solve(np.eye(1), np.zeros(1), C, lo, hi),
     )
     assert a.status is b.status is Status.INFEASIBLE
     assert a.native == b.native

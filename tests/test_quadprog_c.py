@@ -408,8 +408,7 @@ def test_import_tpqp_does_not_import_this_module():
     import sys
 
     code = (
-        "import sys, tpqp; "
-        "print('tpqp.kernels.quadprog_c' in sys.modules, 'numba' in sys.modules)"
+        "import sys, tpqp; print('tpqp.kernels.quadprog_c' in sys.modules, 'numba' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

@@ -321,9 +321,7 @@ def _cone_daqp(daqp: Any, C: np.ndarray, free: np.ndarray, up: np.ndarray, g: np
     n = g.shape[0]
     bu = np.where(free | up, 0.0, np.inf)
     bl = np.where(free | ~up, 0.0, -np.inf)
-    y, _, exitflag, info = daqp.solve(
-        np.eye(n), g, C, bu, bl, np.zeros(C.shape[0], dtype=np.intc)
-    )
+    y, _, exitflag, info = daqp.solve(np.eye(n), g, C, bu, bl, np.zeros(C.shape[0], dtype=np.intc))
     if exitflag != 1:
         return None
     return float(np.linalg.norm(y)), np.asarray(info["lam"], dtype=float)
@@ -673,8 +671,14 @@ class DAQPHierarchical(Backend):
         _, hard_violation, cone = self._functions()
         tol = self.profile.certify_tol
         first, worst = hard_violation(
-            stack.J, stack.lower, stack.upper, stack.hard_rows, stack.hard_norm, stack.member,
-            ydot, tol,
+            stack.J,
+            stack.lower,
+            stack.upper,
+            stack.hard_rows,
+            stack.hard_norm,
+            stack.member,
+            ydot,
+            tol,
         )
         if first >= 0:
             return (
@@ -694,8 +698,10 @@ class DAQPHierarchical(Backend):
         ):
             return Status.SOLVED, native, None
         levels = self.verify == "always" or stack.any_parallel
-        B, blo, bhi = (stack.A, stack.lo, stack.hi) if self.raw else (
-            stack.unit, stack.unit_lo, stack.unit_hi
+        B, blo, bhi = (
+            (stack.A, stack.lo, stack.hi)
+            if self.raw
+            else (stack.unit, stack.unit_lo, stack.unit_hi)
         )
         nlev = len(stack.breaks)
         k, value = check_levels(

@@ -273,7 +273,12 @@ def prepare_into(J, lower, upper, activation, sizes, hard, rtol, rows, reals, in
     out = prepare(J, lower, upper, activation, sizes, hard, rtol)
     A, lo, hi, ulo, uhi, unit, row_level = out[0], out[1], out[2], out[3], out[4], out[5], out[6]
     zeros, hard_rows, hard_norm, breaks, pairs, any_parallel = (
-        out[8], out[9], out[10], out[11], out[12], out[13]
+        out[8],
+        out[9],
+        out[10],
+        out[11],
+        out[12],
+        out[13],
     )
     c = A.shape[0]
     rows[0, :c] = A
