@@ -323,3 +323,26 @@ def test_cached_kernels_serve_an_installation_without_the_c_solvers(solvers):
     assert done.returncode == 0, done.stderr[-2000:]
     there = np.array([float(v) for v in done.stdout.split()])
     np.testing.assert_array_equal(there, here)
+
+
+def test_compiled_qp_calls_count_every_solver_call():
+    """``qp_calls`` counts each call of the C solver, its proximal rounds included.
+
+    A level QP whose first answer is exact gets one to three proximal rounds,
+    each a solver call (the first round always runs: it measures the bias);
+    the minimum-norm step has none. So the calls lie between
+    ``2 * levels + finishes`` and ``4 * levels + 2 * finishes`` (a retry by
+    the active set is one more call), counted from the per-QP records. Before,
+    each level counted once whatever its rounds.
+    """
+    if "hqp-daqp" not in COMPILED:
+        pytest.skip("DAQP's C API is not bound")
+    compiled = tpqp.Solver("hqp-daqp", on_failure="return")
+    for seed in range(5):
+        solution = compiled.solve(stack_of_tasks(seed))
+        assert solution.ok and "kernel_fallback" not in solution.extras
+        records = solution.extras["polish"]
+        levels = sum(r["level"] is not None for r in records)
+        finishes = len(records) - levels
+        assert levels > 0
+        assert 2 * levels + finishes <= solution.qp_calls <= 4 * levels + 2 * finishes

@@ -380,18 +380,20 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
 
     Returns:
         ``(x, outcome, iterations, polish_iterations, active, exitflag,
-        seconds, retried)``: the point (``x0`` on a rejection), the outcome of
+        seconds, retried, calls)``: the point (``x0`` on a rejection), the outcome of
         the first answer (:data:`OUTCOMES`), the solver's iterations, the
         polish's (or the retry's) iterations, the final active-set size, the
         solver's last exit flag (0 for the active set), the time spent inside
         the solver calls (the retry's included: it is a QP solver too) and
-        whether the active set retried.
+        whether the active set retried, and the number of solver calls (the
+        proximal rounds and the retry each count: ``Solution.qp_calls`` counts
+        every call of a QP solver, as on the Python path).
     """
     if solver == SOLVER_ACTIVE_SET:
         x, code, used, active, seconds = _active_set_qp(
             H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
         )
-        return x, code, used, 0, active, 0, seconds, False
+        return x, code, used, 0, active, 0, seconds, False, 1
     x, code, iters, used, active, exitflag, seconds = _external_answer(
         solver, H, f, C, lo, hi, x0, act_tol, settings, work
     )
@@ -399,9 +401,10 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         x, code, used, active, retry = _active_set_qp(
             H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
         )
-        return x, code, iters, used, active, exitflag, seconds + retry, True
+        return x, code, iters, used, active, exitflag, seconds + retry, True, 2
     if not _exact(code) or not unbias or regularization <= 0.0:
-        return x, code, iters, used, active, exitflag, seconds, False
+        return x, code, iters, used, active, exitflag, seconds, False, 1
+    calls = 1
     for _ in range(3):
         shifted = f.copy()
         for j in range(r):
@@ -412,6 +415,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         iters += it2
         used += u2
         seconds += s2
+        calls += 1
         if not _exact(c2):
             break
         step = np.abs(xr - x).max() if xr.shape[0] else 0.0
@@ -419,7 +423,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
         if step <= 1e-14 * scale:
             break
-    return x, code, iters, used, active, exitflag, seconds, False
+    return x, code, iters, used, active, exitflag, seconds, False, calls
 
 
 @njit(cache=True)
@@ -451,18 +455,18 @@ def run_cascade(
         settings: the C solver's settings (:func:`solver_settings`).
 
     Returns:
-        ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time,
-        polish)``: the point (the last good one on a failure), the status
+        ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time, polish)``:
+        the point (the last good one on a failure), the status
         (:data:`CASCADE_FAILURES`, 0 solved), the level that failed (-1: the
-        minimum-norm step or none), a value that goes with the status (the
-        hard violation, or the polish code of a failed QP), each level's rank
-        (-1 if not reached) and path code (:data:`PATH_NAMES`), the number of
-        QPs solved, the time spent inside the QP solver calls [s] (a C
-        solver's certificate and the polish are not in it; the active set is
-        the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1
-        for the minimum-norm step), outcome (:data:`OUTCOMES`), solver
-        iterations, final working-set size, how far the answer is from the
-        feasible start, polish iterations and the solver's exit flag.
+        minimum-norm step or none), a value that goes with the status (the hard
+        violation, or the polish code of a failed QP), each level's rank (-1 if not
+        reached) and path code (:data:`PATH_NAMES`), the number of QP solver calls (a
+        level's proximal rounds each count), the time spent inside the QP solver calls
+        [s] (a C solver's certificate and the polish are not in it; the active set is
+        the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1 for the
+        minimum-norm step), outcome (:data:`OUTCOMES`), solver iterations, final
+        working-set size, how far the answer is from the feasible start, polish
+        iterations and the solver's exit flag.
     """
     t_end = _now() + time_left
     M, n = J.shape
@@ -617,13 +621,13 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, polished, active, exitflag, seconds, retried = _solve_qp(
+            x, code, used, polished, active, exitflag, seconds, retried, calls = _solve_qp(
                 solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings, work
             )
             if retried:
                 paths[k] = PATH_QP_RETRIED
             qp_time += seconds
-            qp_calls += 1
+            qp_calls += calls
             polish[npolish, 0] = k
             polish[npolish, 1] = code
             polish[npolish, 2] = used
@@ -704,11 +708,11 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            x, code, used, polished, active, exitflag, seconds, _retried = _solve_qp(
+            x, code, used, polished, active, exitflag, seconds, _retried, calls = _solve_qp(
                 solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings, work
             )
             qp_time += seconds
-            qp_calls += 1
+            qp_calls += calls
             polish[npolish, 0] = -1
             polish[npolish, 1] = code
             polish[npolish, 2] = used
