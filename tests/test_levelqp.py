@@ -390,3 +390,89 @@ def test_a_hard_box_of_rows_of_any_norm_holds():
             assert (np.abs(solution.ydot) <= b * (1 + 1e-7)).all(), backend
             certificate = tpqp.certify(level_scaled([box, task]), solution.ydot, tol=1e-5)
             assert certificate.ok, certificate.summary()
+
+
+def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
+    """The 10,000 QPs above through both builds: the same outcome; the same point to
+    1e-10 where the optimum is unique (``H`` positive definite with eigenvalues
+    >= 1e-3), the same cost where it is not (see the test below)."""
+    fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
+    rng = np.random.default_rng(1)
+    for trial in range(10_000):
+        degenerate = trial % 2 == 1
+        H, f, C, lo, hi, xf = random_qp(rng, degenerate=degenerate)
+        a = polish_qp(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
+        b = fast(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
+        assert a[1] == b[1] == POLISH_ACTIVE_SET, (trial, a[1], b[1])
+        if not degenerate:
+            np.testing.assert_allclose(b[0], a[0], atol=1e-10 * (1 + np.abs(a[0]).max()))
+        ca, cb = (0.5 * p @ H @ p + f @ p for p in (a[0], b[0]))
+        assert abs(ca - cb) <= 1e-10 * (1 + abs(ca)), (trial, ca - cb)
+
+
+def test_a_row_parallel_to_the_working_set_does_not_block_a_round_off_step():
+    """Trial 7015 of the 10,000 QPs: rows 0 and 1 are the same row; a step of 6e-7
+    stopped by the copy of a working-set row at zero length swapped the two forever
+    (a cycle the numpy build of the previous QR fell into too)."""
+    fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
+    rng = np.random.default_rng(1)
+    for trial in range(7016):
+        qp = random_qp(rng, degenerate=trial % 2 == 1)
+    H, f, C, lo, hi, xf = qp
+    assert np.array_equal(C[0], C[1])
+    reference, accuracy = reference_optimum(H, f, C, lo, hi)
+    for solve in (polish_qp, fast):
+        xp, code, _, _ = solve(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
+        assert code == POLISH_ACTIVE_SET
+        cost = 0.5 * xp @ H @ xp + f @ xp
+        assert cost <= reference + accuracy * (1 + abs(reference))
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_working_set_qr_factors_the_independent_rows(seed):
+    """``C_W^T = Q [R; 0]`` (Q orthogonal, R upper triangular) on the rows kept, the
+    rank of numpy's SVD, the dependent rows left out; numpy and compiled the same."""
+    numba_twin = pytest.importorskip("tpqp.kernels.levelqp_numba")
+    from tpqp.kernels import levelqp
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 12))
+    m = int(rng.integers(1, 16))
+    C = rng.standard_normal((m, n)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    if m > 3:
+        C[1] = -2.0 * C[0]
+        C[3] = C[0] + C[2]
+    order = rng.permutation(m)
+    c_norm = np.linalg.norm(C, axis=1)
+    out = []
+    for build in (levelqp, numba_twin._globals):
+        qr = build["_working_set_qr"] if isinstance(build, dict) else build._working_set_qr
+        side = np.ones(m, dtype=np.int64)
+        out.append((*qr(C, order, c_norm, side), side))
+    (k, rows, R, V, tau, side), compiled = out
+    assert compiled[0] == k and np.array_equal(compiled[1], rows)
+    assert np.array_equal(compiled[5], side)
+    for got, want in zip(compiled[2:5], (R, V, tau), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-12 * (1 + np.abs(want).max()))
+    # Q from its reflectors, independently of the helpers that apply them
+    Q = np.eye(n)
+    for j in range(k):
+        Q = Q @ (np.eye(n) - tau[j] * np.outer(V[j], V[j]))
+    np.testing.assert_allclose(Q.T @ Q, np.eye(n), atol=1e-13)
+    scale = np.abs(C).max()
+    np.testing.assert_allclose(Q[:, :k] @ np.triu(R[:k, :k]), C[rows].T, atol=1e-12 * scale)
+    np.testing.assert_array_equal(np.tril(R[:k, :k], -1), 0.0)
+    assert k == np.linalg.matrix_rank(C / c_norm[:, None])
+    assert (side[rows] == 1).all() and (side == 0).sum() == m - k
+    # the helpers that apply Q, numpy and compiled, against the explicit Q
+    x = rng.standard_normal(n)
+    X = rng.standard_normal((n, 3))
+    for build in (levelqp, numba_twin._globals):
+        get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
+        y, z, Y = x.copy(), x.copy(), X.copy()
+        get("_apply_q")(V, tau, k, y)
+        get("_apply_qt")(V, tau, k, z)
+        get("_apply_q_matrix")(V, tau, k, Y)
+        np.testing.assert_allclose(y, Q @ x, atol=1e-13 * (1 + np.abs(x).max()))
+        np.testing.assert_allclose(z, Q.T @ x, atol=1e-13 * (1 + np.abs(x).max()))
+        np.testing.assert_allclose(Y, Q @ X, atol=1e-13 * (1 + np.abs(X).max()))

@@ -148,6 +148,84 @@ def qp_cost(H: NDArray[np.float64], f: NDArray[np.float64], x: NDArray[np.float6
     return float(0.5 * (x @ (H @ x)) + f @ x)
 
 
+def _working_set_qr(C, order, c_norm, side):
+    """Householder QR of the working-set rows ``C[order]^T``, dependent rows left out.
+
+    The rows are taken in ``order``; a row whose part outside the span of the
+    rows already taken is at most ``1e-10 ||C_i||`` is dependent: it leaves the
+    working set (``side[i] = 0``, checked as an inactive row), and so do the
+    rows beyond ``n`` independent ones. ``C_W^T = Q [R; 0]`` with
+    ``Q = H_0 ... H_{k-1}``, ``H_j = I - tau_j v_j v_j^T`` (``v_j`` zero before
+    entry ``j``).
+
+    Returns:
+        ``(k, rows, R, V, tau)``: the number of independent rows, their indices
+        in ``C`` (shape (k,)), ``R`` (upper triangular, its leading k x k
+        block), the Householder vectors as rows of ``V`` (shape (n, n)) and
+        their ``tau`` (shape (n,)).
+    """
+    n = C.shape[1]
+    p = order.shape[0]
+    A = np.zeros((p, n))
+    for t in range(p):
+        A[t] = C[order[t]]
+    V = np.zeros((n, n))
+    tau = np.zeros(n)
+    R = np.zeros((n, n))
+    rows = np.zeros(n, dtype=np.int64)
+    k = 0
+    for t in range(p):
+        i = order[t]
+        if k >= n:
+            side[i] = 0
+            continue
+        a = A[t]
+        nr = np.sqrt(a[k:] @ a[k:])
+        if nr <= 1e-10 * c_norm[i]:
+            side[i] = 0  # dependent
+            continue
+        alpha = -nr if a[k] >= 0.0 else nr
+        w = V[k]
+        w[k:] = a[k:]
+        w[k] -= alpha
+        tau[k] = 2.0 / (w[k:] @ w[k:])
+        R[:k, k] = a[:k]
+        R[k, k] = alpha
+        rows[k] = i
+        if t + 1 < p:  # the remaining rows: A_rest <- A_rest H_k
+            _reflect_rows(A[t + 1 :], w, tau[k], k)
+        k += 1
+    return k, rows[:k], R, V, tau
+
+
+def _apply_q(V, tau, k, x):
+    """``x <- Q x = H_0 ... H_{k-1} x`` in place."""
+    for j in range(k - 1, -1, -1):
+        x -= (tau[j] * (V[j] @ x)) * V[j]
+
+
+def _apply_qt(V, tau, k, x):
+    """``x <- Q^T x = H_{k-1} ... H_0 x`` in place."""
+    for j in range(k):
+        x -= (tau[j] * (V[j] @ x)) * V[j]
+
+
+def _apply_q_matrix(V, tau, k, X):
+    """``X <- Q X`` in place, ``X`` of shape (n, p)."""
+    for j in range(k - 1, -1, -1):
+        _reflect_columns(X, V[j], tau[j], j)
+
+
+def _reflect_rows(X, w, tau, start):
+    """``X <- X (I - tau w w^T)`` in place, ``w`` zero before entry ``start``."""
+    X[:, start:] -= np.outer(tau * (X[:, start:] @ w[start:]), w[start:])
+
+
+def _reflect_columns(X, w, tau, start):
+    """``X <- (I - tau w w^T) X`` in place, ``w`` zero before entry ``start``."""
+    X[start:] -= np.outer(w[start:], tau * (w[start:] @ X[start:]))
+
+
 def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     """Polish a QP answer on its active set (see the module docstring).
 
@@ -240,58 +318,35 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         if primal and it > max_iter:
             code = POLISH_MAX_ITER
             break
-        # independent rows of the working set, most active first (greedy Gram-Schmidt;
-        # a row added to the working set takes precedence over the older ones: a
-        # dependent row that is violated must replace one of those it depends on)
+        # independent rows of the working set, most active first; a row added to
+        # the working set takes precedence over the older ones (a dependent row
+        # that is violated must replace one of those it depends on)
         idx = np.flatnonzero(side)
         key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
         key = np.where(added[idx] > 0, -added[idx].astype(np.float64), key)
         order = idx[np.argsort(key)]
-        basis = np.zeros((n, n))
-        rows = np.zeros(n, dtype=np.int64)
-        k = 0
-        for i in order:
-            if k >= n:
-                side[i] = 0
-                continue
-            v = C[i].copy()
-            if k:
-                B = np.ascontiguousarray(basis[:, :k])
-                v = v - B @ (B.T @ v)
-                v = v - B @ (B.T @ v)  # twice is enough (Kahan-Parlett)
-            nv = np.sqrt(v @ v)
-            if nv <= 1e-10 * c_norm[i]:
-                side[i] = 0  # dependent: checked as an inactive row below
-                continue
-            basis[:, k] = v / nv
-            rows[k] = i
-            k += 1
-        rows = rows[:k]
-        CW = C[rows]
+        k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
         bW = np.where(side[rows] < 0, lo[rows], hi[rows])
-        # null-space method: C_W = U S V1^T, x = V1 S^-1 U^T b + V2 u
+        # null-space method on C_W^T = Q [R; 0], Q = [Q1 Q2]:
+        # x = Q1 R^-T b + Q2 u with (Q2^T H Q2) u = -Q2^T (H xb + f)
+        xb = np.zeros(n)
         if k:
-            U, s, Vt = np.linalg.svd(CW, full_matrices=True)
-            U = np.ascontiguousarray(U)  # (compiled: one array layout in both branches)
-            V1 = np.ascontiguousarray(Vt[:k].T)
-            V2 = np.ascontiguousarray(Vt[k:].T)
-            xb = V1 @ ((U.T @ bW) / s)
-        else:
-            U = np.zeros((0, 0))
-            s = np.zeros(0)
-            V1 = np.zeros((n, 0))
-            V2 = np.eye(n)
-            xb = np.zeros(n)
+            xb[:k] = np.linalg.solve(np.ascontiguousarray(R[:k, :k].T), bW)
+            _apply_q(V, tau, k, xb)
         if n > k:
-            Hr = V2.T @ H @ V2
-            rhs = -(V2.T @ (H @ xb + f))
+            Q2 = np.zeros((n, n - k))
+            for j in range(n - k):
+                Q2[k + j, j] = 1.0
+            _apply_q_matrix(V, tau, k, Q2)
+            Hr = Q2.T @ (H @ Q2)
+            rhs = -(Q2.T @ (H @ xb + f))
             try:
                 L = np.linalg.cholesky(Hr)
             except Exception:  # not positive definite on the free directions
                 code = POLISH_SINGULAR
                 break
             u = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
-            xp = xb + V2 @ u
+            xp = xb + Q2 @ u
         else:
             xp = xb
         if primal:
@@ -307,7 +362,10 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
                 for i in range(m):
                     if side[i] != 0:
                         continue
-                    tiny = 1e-11 * c_norm[i] * size  # round-off of C_i p when C_W p = 0
+                    # round-off of C_i p when C_W p = 0: relative to p, and to x
+                    # (p = x_W - x is a difference of two points: a row parallel
+                    # to one in W must not block a step of round-off size)
+                    tiny = c_norm[i] * (1e-11 * size + 1e-13 * x_scale)
                     if Cstep[i] < -tiny and np.isfinite(lo[i]):
                         a = max(0.0, (lo[i] - Ccur[i]) / Cstep[i])
                         if a < alpha:
@@ -331,7 +389,11 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         Hx = H @ xp
         grad = Hx + f
         g_scale = 1.0 + np.abs(Hx).max() + np.abs(f).max() if n else 1.0
-        lam = U @ ((V1.T @ grad) / s) if k else np.zeros(0)
+        lam = np.zeros(k)
+        if k:
+            qg = grad.copy()
+            _apply_qt(V, tau, k, qg)
+            lam = np.linalg.solve(np.ascontiguousarray(R[:k, :k]), qg[:k])
         worst_d, worst_j = 0.0, -1
         for j in range(k):
             wrong = -lam[j] if side[rows[j]] < 0 else lam[j]
