@@ -394,8 +394,12 @@ def test_a_hard_box_of_rows_of_any_norm_holds():
 
 def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
     """The 10,000 QPs above through both builds: the same outcome; the same point to
-    1e-10 where the optimum is unique (``H`` positive definite with eigenvalues
-    >= 1e-3), the same cost where it is not (see the test below)."""
+    1e-10 where the optimum is unique (``H = A^T A + 1e-3 I``). On the degenerate
+    ones (``H = A^T A + 1e-10 I``) both stop where the KKT conditions hold to their
+    tolerance, a multiplier of about ``1e-10 ||H x + f||`` that moves the point
+    along a direction of curvature 1e-10 and the cost by up to about 1e-8 relative
+    (trial 9087: 1e-9, both KKT residuals 2e-11): there the cost is compared to the
+    1e-8 the daqp/quadprog comparison above holds."""
     fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
     rng = np.random.default_rng(1)
     for trial in range(10_000):
@@ -404,10 +408,12 @@ def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
         a = polish_qp(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
         b = fast(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
         assert a[1] == b[1] == POLISH_ACTIVE_SET, (trial, a[1], b[1])
-        if not degenerate:
-            np.testing.assert_allclose(b[0], a[0], atol=1e-10 * (1 + np.abs(a[0]).max()))
         ca, cb = (0.5 * p @ H @ p + f @ p for p in (a[0], b[0]))
-        assert abs(ca - cb) <= 1e-10 * (1 + abs(ca)), (trial, ca - cb)
+        if degenerate:
+            assert abs(ca - cb) <= 1e-8 * (1 + abs(ca)), (trial, ca - cb)
+        else:
+            np.testing.assert_allclose(b[0], a[0], atol=1e-10 * (1 + np.abs(a[0]).max()))
+            assert abs(ca - cb) <= 1e-10 * (1 + abs(ca)), (trial, ca - cb)
 
 
 def test_a_row_parallel_to_the_working_set_does_not_block_a_round_off_step():
@@ -453,7 +459,7 @@ def test_working_set_qr_factors_the_independent_rows(seed):
     assert compiled[0] == k and np.array_equal(compiled[1], rows)
     assert np.array_equal(compiled[5], side)
     for got, want in zip(compiled[2:5], (R, V, tau), strict=True):
-        np.testing.assert_allclose(got, want, atol=1e-12 * (1 + np.abs(want).max()))
+        np.testing.assert_allclose(got, want, atol=1e-12 * (1 + np.abs(want).max(initial=0.0)))
     # Q from its reflectors, independently of the helpers that apply them
     Q = np.eye(n)
     for j in range(k):
@@ -464,15 +470,99 @@ def test_working_set_qr_factors_the_independent_rows(seed):
     np.testing.assert_array_equal(np.tril(R[:k, :k], -1), 0.0)
     assert k == np.linalg.matrix_rank(C / c_norm[:, None])
     assert (side[rows] == 1).all() and (side == 0).sum() == m - k
-    # the helpers that apply Q, numpy and compiled, against the explicit Q
-    x = rng.standard_normal(n)
+    # Q from its reflectors, numpy and compiled, against the explicit product
     X = rng.standard_normal((n, 3))
     for build in (levelqp, numba_twin._globals):
         get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
-        y, z, Y = x.copy(), x.copy(), X.copy()
-        get("_apply_q")(V, tau, k, y)
-        get("_apply_qt")(V, tau, k, z)
+        Y = X.copy()
         get("_apply_q_matrix")(V, tau, k, Y)
-        np.testing.assert_allclose(y, Q @ x, atol=1e-13 * (1 + np.abs(x).max()))
-        np.testing.assert_allclose(z, Q.T @ x, atol=1e-13 * (1 + np.abs(x).max()))
         np.testing.assert_allclose(Y, Q @ X, atol=1e-13 * (1 + np.abs(X).max()))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_appending_a_row_updates_the_factors_and_the_reduced_hessian(seed):
+    """One row appended to ``C_W^T = Q [R; 0]`` and to ``Q2^T H Q2`` by a reflection:
+    the factors of the grown working set, and the reduced Hessian recomputed from
+    the new ``Q2``; a dependent row is refused; numpy and compiled the same."""
+    numba_twin = pytest.importorskip("tpqp.kernels.levelqp_numba")
+    from tpqp.kernels import levelqp
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 12))
+    k = int(rng.integers(0, n))
+    C = rng.standard_normal((k + 2, n))
+    C[k + 1] = C[:k].sum(axis=0) if k else 0.0  # dependent on the first k rows
+    A = rng.standard_normal((n, n))
+    H = A.T @ A + 1e-3 * np.eye(n)
+    c_norm = np.linalg.norm(C, axis=1)
+    results = []
+    for build in (levelqp, numba_twin._globals):
+        get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
+        side = np.ones(k + 2, dtype=np.int64)
+        kk, rows_k, R, V, tau = get("_working_set_qr")(C[:k], np.arange(k), c_norm, side)
+        assert kk == k
+        Q = np.eye(n)
+        get("_apply_q_matrix")(V, tau, k, Q)
+        Hr = Q[:, k:].T @ H @ Q[:, k:]
+        rows = np.zeros(n, dtype=np.int64)
+        rows[:k] = rows_k
+        if k:
+            refused, _, _ = get("_append_row")(C[k + 1], k + 1, c_norm, Q.copy(), R, rows, k)
+            assert not refused
+        ok, w, t = get("_append_row")(C[k], k, c_norm, Q, R, rows, k)
+        assert ok
+        get("_reflect_symmetric")(Hr, w, t)
+        results.append((Q, R, Hr[1:, 1:], rows))
+    (Q, R, Hr, rows), compiled = results
+    for got, want in zip(compiled, (Q, R, Hr, rows), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-12 * (1 + np.abs(want).max(initial=0.0)))
+    np.testing.assert_allclose(Q.T @ Q, np.eye(n), atol=1e-13)
+    np.testing.assert_allclose(
+        Q[:, : k + 1] @ np.triu(R[: k + 1, : k + 1]), C[: k + 1].T, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        Hr, Q[:, k + 1 :].T @ H @ Q[:, k + 1 :], atol=1e-12 * np.abs(H).max()
+    )
+    assert list(rows[: k + 1]) == list(range(k + 1))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_dropping_a_row_updates_the_factors_and_the_reduced_hessian(seed):
+    """One row removed from ``C_W^T = Q [R; 0]`` by Givens rotations: the factors
+    of the other rows (in their order), ``Q`` orthogonal, and the reduced Hessian
+    of the grown ``Q2`` as recomputed from it; numpy and compiled the same."""
+    numba_twin = pytest.importorskip("tpqp.kernels.levelqp_numba")
+    from tpqp.kernels import levelqp
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 12))
+    k = int(rng.integers(1, n + 1))
+    j = int(rng.integers(0, k))
+    C = rng.standard_normal((k, n))
+    A = rng.standard_normal((n, n))
+    H = A.T @ A + 1e-3 * np.eye(n)
+    c_norm = np.linalg.norm(C, axis=1)
+    results = []
+    for build in (levelqp, numba_twin._globals):
+        get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
+        side = np.ones(k, dtype=np.int64)
+        kk, rows_k, R, V, tau = get("_working_set_qr")(C, np.arange(k), c_norm, side)
+        assert kk == k
+        Q = np.eye(n)
+        get("_apply_q_matrix")(V, tau, k, Q)
+        Hr = np.ascontiguousarray(Q[:, k:].T @ H @ Q[:, k:])
+        rows = np.zeros(n, dtype=np.int64)
+        rows[:k] = rows_k
+        Hr = get("_drop_row")(j, H, Q, R, rows, k, Hr)
+        results.append((Q, R, Hr, rows))
+    (Q, R, Hr, rows), compiled = results
+    for got, want in zip(compiled, (Q, R, Hr, rows), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-12 * (1 + np.abs(want).max(initial=0.0)))
+    kept = [i for i in range(k) if i != j]
+    assert list(rows[: k - 1]) == kept
+    np.testing.assert_allclose(Q.T @ Q, np.eye(n), atol=1e-13)
+    np.testing.assert_array_equal(np.tril(R[: k - 1, : k - 1], -1), 0.0)
+    np.testing.assert_allclose(Q[:, : k - 1] @ R[: k - 1, : k - 1], C[kept].T, atol=1e-12)
+    np.testing.assert_allclose(
+        Hr, Q[:, k - 1 :].T @ H @ Q[:, k - 1 :], atol=1e-12 * np.abs(H).max()
+    )

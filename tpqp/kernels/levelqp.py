@@ -17,7 +17,8 @@ equalities (the working set ``W``), the equality-constrained problem
 
     \min_x \tfrac12 x^T H x + f^T x \quad \text{s.t.} \quad C_W x = b_W
 
-is solved exactly by the null-space method (QR of ``C_W^T``), and the working
+is solved exactly by the null-space method (a Householder QR of ``C_W^T``,
+updated when one row enters or leaves the working set), and the working
 set is corrected (a violated inactive row added, the worst wrong-signed
 multiplier dropped) for a few rounds until the KKT conditions hold:
 
@@ -198,16 +199,84 @@ def _working_set_qr(C, order, c_norm, side):
     return k, rows[:k], R, V, tau
 
 
-def _apply_q(V, tau, k, x):
-    """``x <- Q x = H_0 ... H_{k-1} x`` in place."""
-    for j in range(k - 1, -1, -1):
-        x -= (tau[j] * (V[j] @ x)) * V[j]
+def _append_row(c, i, c_norm, Q, R, rows, k):
+    """Append row ``c = C[i]`` to the factors ``C_W^T = Q [R; 0]`` of ``k`` rows.
+
+    If its part outside the span of the working set, ``Q2^T c``, is larger than
+    ``1e-10 ||c||`` (the independence test of :func:`_working_set_qr`), the
+    reflection ``P = I - tau w w^T`` (of the trailing ``n - k`` coordinates)
+    that maps ``Q2^T c`` to ``alpha e_1`` is applied to ``Q2`` (``Q2 <- Q2 P``),
+    ``R`` gains the column ``[Q1^T c; alpha]`` and ``rows`` the index ``i``, in
+    place.
+
+    Returns:
+        ``(appended, w, tau)``: False if the row is dependent (nothing
+        changed); the reflection's ``w`` (shape (n - k,)) and ``tau``.
+    """
+    n = Q.shape[0]
+    v = Q.T @ c
+    w = np.zeros(n)
+    nr = np.sqrt(v[k:] @ v[k:])
+    if nr <= 1e-10 * c_norm[i]:
+        return False, w[k:], 0.0
+    alpha = -nr if v[k] >= 0.0 else nr
+    w[k:] = v[k:]
+    w[k] -= alpha
+    tau = 2.0 / (w[k:] @ w[k:])
+    _reflect_rows(Q, w, tau, k)
+    R[:k, k] = v[:k]
+    R[k, k] = alpha
+    rows[k] = i
+    return True, w[k:], tau
 
 
-def _apply_qt(V, tau, k, x):
-    """``x <- Q^T x = H_{k-1} ... H_0 x`` in place."""
-    for j in range(k):
-        x -= (tau[j] * (V[j] @ x)) * V[j]
+def _drop_row(j, H, Q, R, rows, k, Hr):
+    """Remove the row in place ``j`` of the ``k`` factored ones, in place.
+
+    Column ``j`` of ``R`` is deleted and the Hessenberg rest made triangular
+    again by Givens rotations of rows ``(i, i + 1)``, ``i = j..k-2``, applied to
+    the same columns of ``Q``; the last column of ``Q1`` joins ``Q2`` in front.
+
+    Returns:
+        The reduced Hessian of the new ``Q2`` (its old block ``Hr`` bordered
+        by the new column's row), shape (n - k + 1, n - k + 1).
+    """
+    n = Q.shape[0]
+    for i in range(j, k - 1):
+        R[:, i] = R[:, i + 1]
+        rows[i] = rows[i + 1]
+    R[:, k - 1] = 0.0
+    for i in range(j, k - 1):
+        a, b = R[i, i], R[i + 1, i]
+        r = np.sqrt(a * a + b * b)
+        if r == 0.0:
+            continue
+        c, s = a / r, b / r
+        ri = R[i, i : k - 1].copy()
+        rn = R[i + 1, i : k - 1].copy()
+        R[i, i : k - 1] = c * ri + s * rn
+        R[i + 1, i : k - 1] = c * rn - s * ri
+        R[i + 1, i] = 0.0
+        qi = Q[:, i].copy()
+        qn = Q[:, i + 1].copy()
+        Q[:, i] = c * qi + s * qn
+        Q[:, i + 1] = c * qn - s * qi
+    q = np.ascontiguousarray(Q[:, k - 1])
+    h = H @ q
+    border = np.ascontiguousarray(Q[:, k:]).T @ h
+    out = np.zeros((n - k + 1, n - k + 1))
+    out[0, 0] = q @ h
+    out[0, 1:] = border
+    out[1:, 0] = border
+    out[1:, 1:] = Hr
+    return out
+
+
+def _reflect_symmetric(S, w, tau):
+    """``S <- P S P`` in place, ``P = I - tau w w^T``, ``S`` symmetric."""
+    y = tau * (S @ w)
+    q = y - (0.5 * tau * (w @ y)) * w
+    S -= np.outer(w, q) + np.outer(q, w)
 
 
 def _apply_q_matrix(V, tau, k, X):
@@ -237,6 +306,14 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     step on the working set, a ratio test that adds the first blocking row, the
     most wrong-signed multiplier dropped at a stationary point), which ends at
     a point that meets the same KKT conditions.
+
+    Each iteration solves the equality-constrained problem on the working set
+    by the null-space method on ``C_W^T = Q [R; 0]`` and the Cholesky factor of
+    the reduced Hessian ``Q2^T H Q2``. The factors are updated when one row
+    enters (a blocking row: a Householder reflection) or leaves (a dropped
+    multiplier: Givens rotations), and computed afresh every ``n`` updates,
+    when the reduced Hessian of updated factors is not positive definite, and
+    whenever the working set changed otherwise.
 
     Args:
         H: positive definite Hessian, shape (n, n).
@@ -282,10 +359,24 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     code = POLISH_MAX_ROUNDS
     it = 0
     total = 0
+    # the working set's factors, C_W^T = Q [R; 0] with Q = [Q1 Q2] orthogonal,
+    # and the reduced Hessian Hr = Q2^T H Q2; kept from one iteration to the
+    # next when one row is all that changed: a blocking row appended
+    # (``pending``), a row dropped (``dropping``: its place in ``rows``);
+    # refactored every ``n`` updates and when Hr is not positive definite
     k = 0
+    rows = np.zeros(n, dtype=np.int64)
+    R = np.zeros((n, n))
+    Q = np.eye(n)
+    Hr = np.zeros((0, 0))
+    pending = -1
+    dropping = -1
+    updates = 0
     while True:
         it += 1
         total += 1
+        appended, dropped = pending, dropping
+        pending = dropping = -1
         if not primal and it > max_rounds:
             if x0.shape[0] != n:
                 break
@@ -294,6 +385,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             # iterations confirm it), else from the feasible start
             primal = True
             it = 1
+            appended = dropped = -1  # a new working set: factored afresh
             Cs = C @ x
             start_tol = 0.0
             for i in range(m):
@@ -321,28 +413,53 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         # independent rows of the working set, most active first; a row added to
         # the working set takes precedence over the older ones (a dependent row
         # that is violated must replace one of those it depends on)
-        idx = np.flatnonzero(side)
-        key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
-        key = np.where(added[idx] > 0, -added[idx].astype(np.float64), key)
-        order = idx[np.argsort(key)]
-        k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
-        bW = np.where(side[rows] < 0, lo[rows], hi[rows])
-        # null-space method on C_W^T = Q [R; 0], Q = [Q1 Q2]:
-        # x = Q1 R^-T b + Q2 u with (Q2^T H Q2) u = -Q2^T (H xb + f)
+        # (a blocking row independent of the working set is appended to the
+        # factors instead: one Householder reflection of Q2 and of Hr; the same
+        # working set, the rows in another order)
+        grown, w, t = False, np.zeros(0), 0.0
+        if appended >= 0 and k < n and updates < n:
+            grown, w, t = _append_row(C[appended], appended, c_norm, Q, R, rows, k)
+        if grown:
+            # Hr <- the trailing block of P Hr P (the new row's direction leaves Q2)
+            _reflect_symmetric(Hr, w, t)
+            Hr = np.ascontiguousarray(Hr[1:, 1:])
+            k += 1
+            updates += 1
+        elif dropped >= 0 and updates < n:
+            Hr = _drop_row(dropped, H, Q, R, rows, k, Hr)
+            k -= 1
+            updates += 1
+        else:
+            updates = 0
+            idx = np.flatnonzero(side)
+            key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
+            key = np.where(added[idx] > 0, -added[idx].astype(np.float64), key)
+            order = idx[np.argsort(key)]
+            k, rows_k, R, V, tau = _working_set_qr(C, order, c_norm, side)
+            rows[:k] = rows_k
+            Q = np.eye(n)
+            _apply_q_matrix(V, tau, k, Q)
+            Q2 = np.ascontiguousarray(Q[:, k:])
+            Hr = Q2.T @ (H @ Q2)
+        rw = rows[:k]
+        bW = np.where(side[rw] < 0, lo[rw], hi[rw])
+        # null-space method: x = Q1 R^-T b + Q2 u with (Q2^T H Q2) u = -Q2^T (H xb + f)
+        Q1 = np.ascontiguousarray(Q[:, :k])
         xb = np.zeros(n)
         if k:
-            xb[:k] = np.linalg.solve(np.ascontiguousarray(R[:k, :k].T), bW)
-            _apply_q(V, tau, k, xb)
+            xb = Q1 @ np.linalg.solve(np.ascontiguousarray(R[:k, :k].T), bW)
         if n > k:
-            Q2 = np.zeros((n, n - k))
-            for j in range(n - k):
-                Q2[k + j, j] = 1.0
-            _apply_q_matrix(V, tau, k, Q2)
-            Hr = Q2.T @ (H @ Q2)
+            Q2 = np.ascontiguousarray(Q[:, k:])
             rhs = -(Q2.T @ (H @ xb + f))
             try:
                 L = np.linalg.cholesky(Hr)
             except Exception:  # not positive definite on the free directions
+                if updates > 0:  # updated factors: refactor and try again
+                    updates = n
+                    pending, dropping = appended, dropped
+                    it -= 1
+                    total -= 1
+                    continue
                 code = POLISH_SINGULAR
                 break
             u = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
@@ -380,6 +497,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
                 cur = cur + alpha * step
                 side[block] = block_side
                 added[block] = it
+                pending = block
                 Cx = C @ cur
                 continue
             cur = xp.copy()
@@ -391,9 +509,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         g_scale = 1.0 + np.abs(Hx).max() + np.abs(f).max() if n else 1.0
         lam = np.zeros(k)
         if k:
-            qg = grad.copy()
-            _apply_qt(V, tau, k, qg)
-            lam = np.linalg.solve(np.ascontiguousarray(R[:k, :k]), qg[:k])
+            lam = np.linalg.solve(np.ascontiguousarray(R[:k, :k]), Q1.T @ grad)
         worst_d, worst_j = 0.0, -1
         for j in range(k):
             wrong = -lam[j] if side[rows[j]] < 0 else lam[j]
@@ -438,11 +554,16 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
                     sgn[i] = -1.0
             act = np.flatnonzero(at)
             p = act.shape[0]
+            # the rows at a bound are the working set's (independent) rows: the
+            # multipliers are unique and one has the wrong sign, nothing to look for
+            unique = p == k
+            for j in range(k):
+                unique = unique and at[rows[j]]
             A = np.ascontiguousarray((C[act] * sgn[act][:, None]).T)
             mu = np.zeros(p)
             passive = np.zeros(p, dtype=np.bool_)
             resid = grad - A @ mu
-            for _outer in range(3 * p + 3):
+            for _outer in range(0 if unique else 3 * p + 3):
                 wdual = A.T @ resid
                 best, jbest = 1e-12 * g_scale, -1
                 for j in range(p):
@@ -486,6 +607,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             continue
         if worst_j >= 0:
             side[rows[worst_j]] = 0
+            dropping = worst_j
             Cx = Cxp
             continue
         if primal:

@@ -53,7 +53,13 @@ def _reflect_columns(X, w, tau, start):
 _globals = dict(vars(levelqp))
 _globals["_reflect_rows"] = _reflect_rows
 _globals["_reflect_columns"] = _reflect_columns
-for _name in ("_working_set_qr", "_apply_q", "_apply_qt", "_apply_q_matrix"):
+for _name in (
+    "_working_set_qr",
+    "_append_row",
+    "_drop_row",
+    "_reflect_symmetric",
+    "_apply_q_matrix",
+):
     _globals[_name] = njit(cache=True)(
         types.FunctionType(getattr(levelqp, _name).__code__, _globals, _name)
     )
