@@ -570,3 +570,25 @@ def test_dropping_a_row_updates_the_factors_and_the_reduced_hessian(seed):
     np.testing.assert_allclose(
         Hr, Q[:, k - 1 :].T @ H @ Q[:, k - 1 :], atol=1e-12 * np.abs(H).max()
     )
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_a_solver_point_past_a_row_may_be_cheaper_by_the_lagrangian_bound(kernel):
+    """Closed form: ``min 1/2 h x^2 + g x`` s.t. ``x <= 0`` with ``g = -1e6``: ``x* = 0``,
+    multiplier ``1e6``. A solver's point ``1e-14`` past the row is cheaper than the
+    optimum by ``1e-8`` (more than the cost tolerance, ``1e-9``), which the
+    Lagrangian bound allows exactly (``1e6 * 1e-14``): the polish must return
+    the optimum, not reject it as "polished cost larger" (it did, which made the
+    Python cascade end ``INACCURATE`` on a degenerate fuzz stack, quadprog's
+    answer 1e-14 past an ill-conditioned vertex).
+    """
+    if kernel == "numba":
+        from tpqp.kernels.levelqp_numba import polish_qp as polish
+    else:
+        polish = polish_qp
+    H, f = np.array([[1e-10]]), np.array([-1e6])
+    C, lo, hi = np.ones((1, 1)), np.array([-np.inf]), np.array([0.0])
+    past = np.array([1e-14])
+    x, code, _used, _active = polish(H, f, C, lo, hi, past, np.array([-1.0]), 1e-9, 8, 60)
+    assert int(code) in POLISH_EXACT
+    assert abs(x[0]) <= 1e-15

@@ -34,7 +34,10 @@ multipliers of the independent subset may have a wrong sign while
 nonnegative ones exist on all the rows at a bound: those are looked for by
 nonnegative least squares (Lawson-Hanson) before the working set is changed.
 A point that satisfies them is the optimum of the convex QP (to round-off):
-it is accepted if its cost is no larger than the solver's (up to ``t_c``).
+it is rejected only if the solver's point is within round-off of every row
+and cheaper by more than ``t_c`` plus ``sum_i |lambda_i| v_i``, where ``v_i``
+is how far that point leaves working row ``i`` (the Lagrangian bound on what
+leaving the rows can gain; large at an ill-conditioned vertex).
 If the working set does not settle (degenerate vertices), a primal
 active-set method from a known feasible point finishes the job under the
 same checks. Otherwise the solver's answer is not certified. This module imports numpy
@@ -618,12 +621,21 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         if cost_p > cost_solver + 1e-9 * (1.0 + abs(cost_solver)):
             # a cheaper solver's point must leave a row: it traded feasibility
             # for cost and the polished point stands; a feasible one means the
-            # polish is not the optimum after all
+            # polish is not the optimum after all. "Feasible" up to round-off:
+            # a point that leaves the working rows by v_i may be cheaper than
+            # the optimum by up to sum |lam_i| v_i (the Lagrangian bound, large
+            # at an ill-conditioned vertex), so only a larger gain contradicts
             infeasible = 0.0
             Cs = C @ x
             for i in range(m):
                 infeasible = max(infeasible, lo[i] - Cs[i], Cs[i] - hi[i])
-            if infeasible <= 1e-12 * x_scale * (1.0 + c_max):
+            gain = 0.0
+            for j in range(k):
+                i = rows[j]
+                gain += abs(lam[j]) * max(0.0, lo[i] - Cs[i], Cs[i] - hi[i])
+            if infeasible <= 1e-12 * x_scale * (1.0 + c_max) and cost_p > (
+                cost_solver + 1e-9 * (1.0 + abs(cost_solver)) + gain
+            ):
                 code = POLISH_COST
         break
     if code != POLISH_OK and code != POLISH_ACTIVE_SET:
