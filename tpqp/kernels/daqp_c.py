@@ -378,8 +378,8 @@ def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
         result: the ``DAQPResult`` buffer of :func:`make_workspace`.
         x: primal output buffer, length at least ``n``.
         lam: dual output buffer, length at least ``m``.
-        sense: int32 buffer of the rows' ``sense``, length at least ``m``.
-        (The buffers of :func:`make_workspace` are overwritten.)
+        sense: int32 buffer of the rows' ``sense``, length at least ``m``
+            (the buffers of :func:`make_workspace` are overwritten).
 
     Returns:
         ``(x, lam, exitflag, iterations)``: views of length ``n`` and ``m`` of
