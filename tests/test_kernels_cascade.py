@@ -217,7 +217,10 @@ def test_a_c_solver_answer_is_certified_and_timed_apart_from_the_overhead(name):
         assert record["outcome"].startswith("certified")
         assert record["polish_iterations"] == 0 and record["iterations"] > 0
         assert record["exitflag"] == (1 if solver_name == "daqp" else 0)
-    assert solution.qp_calls == 3
+    # every solver call counts: the two level QPs are answered at a box vertex in
+    # their z-coordinates that the epsilon ||z||^2 term does not move (y2 = 0 there),
+    # so one proximal round each finds no bias and stops; the minimum-norm QP has none
+    assert solution.qp_calls == 2 * 2 + 1
     assert 0.0 < solution.qp_time <= solution.solve_time
 
 

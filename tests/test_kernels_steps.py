@@ -256,8 +256,12 @@ def test_compiled_glue_matches_numpy_on_fuzz_stacks(solver):
     root): the per-level violations, computed here, must then agree to 1e-9.
     """
     pytest.importorskip(solver if solver != "proxqp" else "proxsuite")
-    compiled = tpqp.Solver(f"hqp-{solver}", on_failure="return", kernel="numba")
-    reference = tpqp.Solver(f"hqp-{solver}", on_failure="return", kernel="numpy")
+    # daqp given as a mapping: its Python cascade (a solver name runs the whole
+    # compiled cascade over DAQP's C API with kernel="numba", checked elsewhere)
+    options = {"solver": {"default": solver}, "fallback": None, "on_failure": "return"}
+    compiled = tpqp.Solver("hqp", kernel="numba", **options)
+    reference = tpqp.Solver("hqp", kernel="numpy", **options)
+    assert not compiled.backend.compiled
     unique = solved = total = moved = 0
     for kind in FUZZ_KINDS:
         for n in SIZES:
