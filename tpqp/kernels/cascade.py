@@ -7,8 +7,9 @@ active-set method of :func:`tpqp.kernels.levelqp.polish_qp`, compiled:
 
 - the levels arrive packed once: all rows stacked, ``J`` of shape (M, n), the
   bounds and activations of shape (M,), and the level boundaries;
-- per level, in the order hard levels first: the rows that constrain
-  anything, scaled (a soft level by its largest row norm, a hard level row by
+- per level, in the order hard levels first (the steps of
+  :mod:`tpqp.kernels.steps`, which the Python cascade calls too): the rows
+  that constrain anything, scaled (a soft level by its largest row norm, a hard level row by
   row); the equality rows' SVD in the free subspace; the closed-form steps
   (least squares, a satisfied level, no freedom left); otherwise the level QP
   in ``x = [z; w_I]`` (held rows of the higher levels and this level's
@@ -49,6 +50,19 @@ from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
 from .quadprog_c import make_workspace as _quadprog_workspace
 from .quadprog_c import solve_dense as _quadprog_dense
+from .steps import (
+    PATH_CLOSED,
+    PATH_EMPTY,
+    PATH_NO_FREEDOM,
+    PATH_NONE,
+    PATH_QP,
+    PATH_SATISFIED,
+    fix_level,
+    held_include,
+    prepare_level,
+)
+from .steps import held_holds as _held_holds
+from .steps import held_in_subspace as _held_in_subspace
 
 __all__ = [
     "CASCADE_FAILURES",
@@ -61,13 +75,7 @@ __all__ = [
     "run_cascade",
 ]
 
-#: per-level path codes of :func:`run_cascade`
-PATH_NONE = 0
-PATH_EMPTY = 1
-PATH_CLOSED = 2
-PATH_SATISFIED = 3
-PATH_NO_FREEDOM = 4
-PATH_QP = 5
+#: a level QP that its C solver did not answer and the active set solved
 PATH_QP_RETRIED = 6
 #: ``{solver}``: the level-QP solver's name (:data:`SOLVER_NAMES`)
 PATH_NAMES = {
@@ -170,96 +178,6 @@ def solver_settings(solver: str, profile: Any) -> np.ndarray:
 def _exact(code):
     """An outcome that is an exact, KKT-checked optimum."""
     return code == POLISH_OK or code == POLISH_ACTIVE_SET or code == OUTCOME_CERTIFIED
-
-
-@njit(cache=True)
-def _row_norms(J):
-    """Euclidean norm of every row, scaled by its largest entry first (no overflow)."""
-    m, n = J.shape
-    out = np.zeros(m)
-    for i in range(m):
-        big = 0.0
-        for j in range(n):
-            big = max(big, abs(J[i, j]))
-        if big > 0.0:
-            s = 0.0
-            for j in range(n):
-                v = J[i, j] / big
-                s += v * v
-            out[i] = big * np.sqrt(s)
-    return out
-
-
-@njit(cache=True)
-def _frobenius(J):
-    """``||J||_F`` scaled by the largest entry first (no overflow)."""
-    big = 0.0
-    m, n = J.shape
-    for i in range(m):
-        for j in range(n):
-            big = max(big, abs(J[i, j]))
-    if big == 0.0 or not np.isfinite(big):
-        return big
-    s = 0.0
-    for i in range(m):
-        for j in range(n):
-            v = J[i, j] / big
-            s += v * v
-    return big * np.sqrt(s)
-
-
-@njit(cache=True)
-def _held_holds(G, hlo, hhi, nh, y, slack):
-    """Every held row holds at ``y`` within ``slack``."""
-    n = y.shape[0]
-    for i in range(nh):
-        v = 0.0
-        for j in range(n):
-            v += G[i, j] * y[j]
-        if v < hlo[i] - slack or v > hhi[i] + slack:
-            return False
-    return True
-
-
-@njit(cache=True)
-def _held_include(G, hlo, hhi, nh, y):
-    """Widen the held bounds so that ``y`` satisfies them (solver round-off)."""
-    n = y.shape[0]
-    for i in range(nh):
-        v = 0.0
-        for j in range(n):
-            v += G[i, j] * y[j]
-        hlo[i] = min(hlo[i], v)
-        hhi[i] = max(hhi[i], v)
-
-
-@njit(cache=True)
-def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
-    """Held rows in ``z``: ``lo - G y <= (G Z) z <= hi - G y``, constant rows dropped."""
-    Gh = np.ascontiguousarray(G[:nh])
-    C = Gh @ Z
-    Gy = Gh @ y
-    r = Z.shape[1]
-    keep = np.zeros(nh, dtype=np.bool_)
-    count = 0
-    for i in range(nh):
-        s = 0.0
-        for j in range(r):
-            s += C[i, j] * C[i, j]
-        if s > row_tol * row_tol:
-            keep[i] = True
-            count += 1
-    Ck = np.zeros((count, r))
-    lo = np.zeros(count)
-    hi = np.zeros(count)
-    q = 0
-    for i in range(nh):
-        if keep[i]:
-            Ck[q] = C[i]
-            lo[q] = hlo[i] - Gy[i]
-            hi[q] = hhi[i] - Gy[i]
-            q += 1
-    return Ck, lo, hi
 
 
 @njit(cache=True)
@@ -488,136 +406,20 @@ def run_cascade(
     for oi in range(L):
         k = order[oi]
         start, stop = offsets[k], offsets[k + 1]
-        # --- select the rows that constrain anything, scaled -------------------
-        m = 0
-        for i in range(start, stop):
-            if act_all[i] > 0.0 and (np.isfinite(lo_all[i]) or np.isfinite(hi_all[i])):
-                m += 1
-        if m == 0:
-            ranks[k] = 0
-            paths[k] = PATH_EMPTY
-            continue
-        Jl = np.zeros((m, n))
-        lo = np.zeros(m)
-        hi = np.zeros(m)
-        a = np.zeros(m)
-        q = 0
-        for i in range(start, stop):
-            if act_all[i] > 0.0 and (np.isfinite(lo_all[i]) or np.isfinite(hi_all[i])):
-                Jl[q] = J[i]
-                lo[q] = lo_all[i]
-                hi[q] = hi_all[i]
-                a[q] = act_all[i]
-                q += 1
-        norms = _row_norms(Jl)
-        if hard[k]:
-            for i in range(m):
-                if norms[i] > 0.0:
-                    Jl[i] /= norms[i]
-                    lo[i] /= norms[i]
-                    hi[i] /= norms[i]
-        else:
-            biggest = norms.max()
-            if biggest > 0.0 and biggest != 1.0:
-                Jl /= biggest
-                lo /= biggest
-                hi /= biggest
-        row_tol = rtol * _frobenius(Jl)
-        # --- split equality and inequality rows ---------------------------------
-        me = 0
-        for i in range(m):
-            if lo[i] == hi[i]:
-                me += 1
-        mi = m - me
-        Je = np.zeros((me, n))
-        be = np.zeros(me)
-        we = np.ones(me)
-        Ji = np.zeros((mi, n))
-        li = np.zeros(mi)
-        ui = np.zeros(mi)
-        wi = np.ones(mi)
-        qe = 0
-        qi = 0
-        for i in range(m):
-            if lo[i] == hi[i]:
-                Je[qe] = Jl[i]
-                be[qe] = lo[i]
-                we[qe] = a[i]
-                qe += 1
-            else:
-                Ji[qi] = Jl[i]
-                li[qi] = lo[i]
-                ui[qi] = hi[i]
-                wi[qi] = a[i]
-                qi += 1
-        r = Z.shape[1]
-        Aw = Je @ Z
-        bw = be - Je @ y
-        if weighted:
-            for i in range(me):
-                Aw[i] *= we[i]
-                bw[i] *= we[i]
-        # SVD of the (weighted) equality rows in the free subspace: the closed-form
-        # step and, afterwards, the null space that fixes them
-        rank = 0
-        U = np.zeros((me, me))
-        s = np.zeros(0)
-        Vt = np.eye(r)
-        if me > 0 and r > 0:
-            Uf, s, Vtf = np.linalg.svd(Aw, full_matrices=True)
-            U, Vt = np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
-            for j in range(s.shape[0]):
-                if s[j] > row_tol:
-                    rank += 1
+        # rows, scaling, the equality SVD, the closed forms and the level QP
+        # (tpqp/kernels/steps.py, the steps the Python cascade calls too)
+        (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo_q, hi_q, x0,
+         _nc) = prepare_level(
+            J[start:stop], lo_all[start:stop], hi_all[start:stop], act_all[start:stop],
+            hard[k], rtol, weighted, regularization, y, Z, G, hlo, hhi, nh,
+        )  # fmt: skip
         ranks[k] = rank
-        have = False
-        y_new = y
-        if mi == 0 and r > 0:
-            coef = (np.ascontiguousarray(U[:, :rank]).T @ bw) / s[:rank]
-            z = np.ascontiguousarray(Vt[:rank]).T @ coef
-            candidate = y + Z @ z
-            if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
-                y_new = candidate
-                have = True
-                paths[k] = PATH_CLOSED
-        elif me == 0:
-            Jy = Ji @ y
-            inside = True
-            for i in range(mi):
-                if Jy[i] < li[i] or Jy[i] > ui[i]:
-                    inside = False
-            if inside:
-                have = True
-                paths[k] = PATH_SATISFIED
-        if not have and r == 0:
-            have = True
-            paths[k] = PATH_NO_FREEDOM
-        if not have:
-            # --- the level QP in x = [z; w_I] ----------------------------------
-            paths[k] = PATH_QP
-            nx = r + mi
-            H = np.zeros((nx, nx))
-            Hz = Aw.T @ Aw
-            for j in range(r):
-                Hz[j, j] += regularization
-            H[:r, :r] = Hz
-            for i in range(mi):
-                H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weighted else 1.0
-            f = np.zeros(nx)
-            f[:r] = -(Aw.T @ bw)
-            Ch, hl, hh = _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)
-            nc = Ch.shape[0]
-            C = np.zeros((nc + mi, nx))
-            C[:nc, :r] = Ch
-            Jy = Ji @ y
-            C[nc:, :r] = Ji @ Z
-            for i in range(mi):
-                C[nc + i, r + i] = -1.0
-            lo_q = np.concatenate((hl, li - Jy))
-            hi_q = np.concatenate((hh, ui - Jy))
-            x0 = np.zeros(nx)
-            for i in range(mi):
-                x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+        paths[k] = path
+        if path == PATH_EMPTY:
+            continue
+        if path == PATH_QP:
+            r = Z.shape[1]
+            nx = H.shape[0]
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
@@ -643,56 +445,15 @@ def run_cascade(
             if not _held_holds(G, hlo, hhi, nh, y_new, held_tol):
                 return (y, CASCADE_LEFT_HELD, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            _held_include(G, hlo, hhi, nh, y_new)
+            held_include(G, hlo, hhi, nh, y_new, 0.0)
         # --- fix the level at its optimum (the point is exact) -----------------
-        if rank > 0:
-            Z = Z @ np.ascontiguousarray(Vt[rank:]).T
-        if mi > 0:
-            Jy = Ji @ y_new
-            ymax = np.abs(y_new).max()
-            violated = np.zeros(mi, dtype=np.bool_)
-            nv = 0
-            for i in range(mi):
-                w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
-                threshold = 1e-9 * (1.0 + np.abs(Ji[i]).sum() * ymax)
-                if abs(w) > threshold:
-                    violated[i] = True
-                    nv += 1
-            if nv > 0 and Z.shape[1] > 0:
-                Jv = np.zeros((nv, n))
-                q = 0
-                for i in range(mi):
-                    if violated[i]:
-                        Jv[q] = Ji[i]
-                        q += 1
-                _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
-                rv = 0
-                for j in range(sv.shape[0]):
-                    if sv[j] > row_tol:
-                        rv += 1
-                Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
-            for i in range(mi):
-                if not violated[i]:
-                    G[nh] = Ji[i]
-                    hlo[nh] = li[i] - hold_margin
-                    hhi[nh] = ui[i] + hold_margin
-                    nh += 1
-        if hard[k]:
-            slack = 0.0
-            if mi > 0:
-                Jy = Ji @ y_new
-                for i in range(mi):
-                    w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
-                    slack += w * w
-            slack = np.sqrt(slack)
-            residual = 0.0
-            if me > 0:
-                e = Je @ y_new - be
-                residual = np.sqrt((e * e).sum())
-            worst = max(slack, residual)
-            if worst > certify_tol:
-                return (y, CASCADE_HARD_VIOLATED, k, worst, ranks, paths, qp_calls,
-                        qp_time, polish[:npolish])  # fmt: skip
+        Z, nh, worst = fix_level(
+            Z, Vt, rank, Je, be, Ji, li, ui, y_new, True, 0.0, row_tol, G, hlo, hhi, nh,
+            hold_margin,
+        )  # fmt: skip
+        if hard[k] and worst > certify_tol:
+            return (y, CASCADE_HARD_VIOLATED, k, worst, ranks, paths, qp_calls,
+                    qp_time, polish[:npolish])  # fmt: skip
         y = y_new
     # --- the remaining freedom minimizes ||ydot|| --------------------------------
     r = Z.shape[1]

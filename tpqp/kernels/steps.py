@@ -1,4 +1,4 @@
-"""Compiled steps of the Python hierarchical-QP cascade (numba, ``cache=True``).
+"""Compiled steps of the hierarchical-QP cascade (numba, ``cache=True``).
 
 The ``hqp-<solver>`` backends other than the exact compiled path run the
 cascade of :class:`tpqp.backends.hqp_.HierarchicalQP` in Python, one QP
@@ -24,6 +24,11 @@ plus the held-row checks :func:`held_holds`, :func:`held_include` and
 ``HierarchicalQP._fix_level``) are the reference of these, ``kernel="numpy"``,
 and the tests cross-check them step by step and solve by solve.
 
+The whole compiled cascade (:func:`tpqp.kernels.cascade.run_cascade`) runs
+its levels through the same :func:`prepare_level` and :func:`fix_level`: one
+implementation of a level's glue, called from Python by the ``hqp-<solver>``
+cascades and from compiled code by the exact ones.
+
 Held rows live in preallocated buffers ``G`` (capacity, n), ``hlo``, ``hhi``
 of which the first ``nh`` rows are in use. Importing this module imports
 numba; ``import tpqp`` never imports it.
@@ -34,17 +39,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .cascade import (
-    PATH_CLOSED,
-    PATH_EMPTY,
-    PATH_NO_FREEDOM,
-    PATH_QP,
-    PATH_SATISFIED,
-    _frobenius,
-    _held_holds,
-    _held_in_subspace,
-    _row_norms,
-)
 from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
 from .levelqp_numba import polish_qp
 
@@ -61,6 +55,94 @@ __all__ = [
     "polish_level",
     "prepare_level",
 ]
+
+#: per-level path codes of the cascade (:func:`prepare_level`, and
+#: :func:`tpqp.kernels.cascade.run_cascade`, which adds its retried QP path)
+PATH_NONE = 0
+PATH_EMPTY = 1
+PATH_CLOSED = 2
+PATH_SATISFIED = 3
+PATH_NO_FREEDOM = 4
+PATH_QP = 5
+
+
+@njit(cache=True)
+def _row_norms(J):
+    """Euclidean norm of every row, scaled by its largest entry first (no overflow)."""
+    m, n = J.shape
+    out = np.zeros(m)
+    for i in range(m):
+        big = 0.0
+        for j in range(n):
+            big = max(big, abs(J[i, j]))
+        if big > 0.0:
+            s = 0.0
+            for j in range(n):
+                v = J[i, j] / big
+                s += v * v
+            out[i] = big * np.sqrt(s)
+    return out
+
+
+@njit(cache=True)
+def _frobenius(J):
+    """``||J||_F`` scaled by the largest entry first (no overflow)."""
+    big = 0.0
+    m, n = J.shape
+    for i in range(m):
+        for j in range(n):
+            big = max(big, abs(J[i, j]))
+    if big == 0.0 or not np.isfinite(big):
+        return big
+    s = 0.0
+    for i in range(m):
+        for j in range(n):
+            v = J[i, j] / big
+            s += v * v
+    return big * np.sqrt(s)
+
+
+@njit(cache=True)
+def _held_holds(G, hlo, hhi, nh, y, slack):
+    """Every held row holds at ``y`` within ``slack``."""
+    n = y.shape[0]
+    for i in range(nh):
+        v = 0.0
+        for j in range(n):
+            v += G[i, j] * y[j]
+        if v < hlo[i] - slack or v > hhi[i] + slack:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
+    """Held rows in ``z``: ``lo - G y <= (G Z) z <= hi - G y``, constant rows dropped."""
+    Gh = np.ascontiguousarray(G[:nh])
+    C = Gh @ Z
+    Gy = Gh @ y
+    r = Z.shape[1]
+    keep = np.zeros(nh, dtype=np.bool_)
+    count = 0
+    for i in range(nh):
+        s = 0.0
+        for j in range(r):
+            s += C[i, j] * C[i, j]
+        if s > row_tol * row_tol:
+            keep[i] = True
+            count += 1
+    Ck = np.zeros((count, r))
+    lo = np.zeros(count)
+    hi = np.zeros(count)
+    q = 0
+    for i in range(nh):
+        if keep[i]:
+            Ck[q] = C[i]
+            lo[q] = hlo[i] - Gy[i]
+            hi[q] = hhi[i] - Gy[i]
+            q += 1
+    return Ck, lo, hi
+
 
 #: ``held_holds(G, hlo, hhi, nh, y, slack)``: every held row holds at ``y`` within ``slack``
 held_holds = _held_holds
