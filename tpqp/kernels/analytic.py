@@ -816,21 +816,7 @@ def icat_cascade(
         # u = W err
         if identity:
             # W = X T: u = X (T err)
-            if last:
-                for i in range(ma):
-                    t[i] = a32[i] * err[i]
-                _gram_apply(gfast, LG, ZG, fG, ma, t, w)
-                for q in range(n):
-                    s = 0.0
-                    for i in range(ma):
-                        s += Y[i, q] * t[i]
-                    x2[q] = s
-            else:
-                for q in range(n):
-                    s = 0.0
-                    for i in range(ma):
-                        s += Tt[i, q] * err[i]
-                    x2[q] = s
+            _t_apply(last, gfast, LG, ZG, fG, ma, n, a32, Y, Tt, err, t, w, x2)
         else:
             # W = X M^{#f} X^T A^2, M = X^T A X + eta (I - Q)^T (I - Q)
             for q in range(n):
@@ -866,22 +852,7 @@ def icat_cascade(
                 s += X[i, q] * x2[q]
             u[i] = s
         # v = T u
-        if last:
-            for i in range(ma):
-                t[i] = a32[i] * u[i]
-            _gram_apply(gfast, LG, ZG, fG, ma, t, w)
-            for q in range(n):
-                s = 0.0
-                for i in range(ma):
-                    s += Y[i, q] * t[i]
-                v[q] = s
-        else:
-            for q in range(n):
-                v[q] = 0.0
-            for j in range(ma):
-                c = u[j]
-                for q in range(n):
-                    v[q] += c * Tt[j, q]
+        _t_apply(last, gfast, LG, ZG, fG, ma, n, a32, Y, Tt, u, t, w, v)
         if identity:
             for q in range(n):
                 rho[q] += v[q]
@@ -921,6 +892,31 @@ def icat_cascade(
         identity = False
     if prefix >= L:
         rho_prefix[:] = rho
+
+
+@njit(cache=True)
+def _t_apply(last, gfast, LG, ZG, fG, ma, n, a32, Y, Tt, src, t, w, out):  # pragma: no cover
+    """``out <- T src`` for the level's ``T`` (``ma`` active rows, ``n`` variables).
+
+    On the last active level ``T`` is not formed: ``Y^T G^{#f} (a^{3/2} src)``
+    (``t`` and ``w`` are scratch); otherwise it is read from ``Tt`` (``T``
+    transposed).
+    """
+    if last:
+        for i in range(ma):
+            t[i] = a32[i] * src[i]
+        _gram_apply(gfast, LG, ZG, fG, ma, t, w)
+        for q in range(n):
+            s = 0.0
+            for i in range(ma):
+                s += Y[i, q] * t[i]
+            out[q] = s
+    else:
+        for q in range(n):
+            s = 0.0
+            for i in range(ma):
+                s += Tt[i, q] * src[i]
+            out[q] = s
 
 
 @njit(cache=True)

@@ -59,6 +59,7 @@ from .steps import (
     PATH_SATISFIED,
     fix_level,
     held_include,
+    polish_level,
     prepare_level,
 )
 from .steps import held_holds as _held_holds
@@ -189,26 +190,16 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
     on the benchmark stacks), then, on a level QP (``unbias``), up to three
     proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
     the Python path's polish does; a round that cannot be certified is not
-    taken. Returns ``(x, outcome, iterations, active, seconds)``: the whole
-    call is the QP solver's time.
+    taken (:func:`tpqp.kernels.steps.polish_level`, the Python cascade's
+    polish, from ``x0`` with no polish rounds). Returns ``(x, outcome,
+    iterations, active, seconds)``: the whole call is the QP solver's time.
     """
     t0 = _now()
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
-    x, code, used, active = polish_qp(H, f, C, lo, hi, x0, x0, act_tol, 0, iterations)
-    if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and unbias and regularization > 0.0:
-        for _ in range(3):
-            shifted = f.copy()
-            for j in range(r):
-                shifted[j] -= regularization * x[j]
-            xr, c2, it2, _a = polish_qp(H, shifted, C, lo, hi, x, x0, act_tol, 8, 20 * H.shape[0])
-            used += it2
-            if c2 != POLISH_OK and c2 != POLISH_ACTIVE_SET:
-                break
-            step = np.abs(xr - x).max() if xr.shape[0] else 0.0
-            x = xr
-            scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
-            if step <= 1e-14 * scale:
-                break
+    epsilon = regularization if unbias else 0.0  # no rounds on the minimum-norm step
+    x, code, used, active = polish_level(
+        H, f, C, lo, hi, x0, x0, act_tol, 0, iterations, epsilon, r
+    )
     return x, code, used, active, _now() - t0
 
 
