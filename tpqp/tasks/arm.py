@@ -19,6 +19,7 @@ __all__ = ["JointLimitsTask", "ManipulabilityTask", "ArmShapeTask", "ArmFixedTas
 
 _accumulate, _sum = np.add.accumulate, np.add.reduce
 _UNLIMITED = 1e10  # |limit| above this is "no limit" (Pinocchio stores +-DBL_MAX)
+_KERNELS = ("numba", "numpy")
 
 
 def _joint_indices(task: Any, robot: Robot, joints: Sequence[str] | None) -> NDArray[np.intp]:
@@ -140,10 +141,15 @@ class ManipulabilityTask(InequalityTask):
         band: activation band, same units.
         rows: ``"all"`` (6 rows), ``"linear"`` or ``"angular"`` (3 rows).
         frame: frame of the Jacobian (default: the robot's tool frame).
+        kernel: ``"numba"`` (default) computes ``mu`` and its gradient in one
+            compiled call (:func:`tpqp.tasks._kernels.manipulability_gradient`,
+            compiled or loaded from numba's cache on the first evaluation);
+            ``"numpy"`` in numpy, the reference the tests check it against.
         **kwargs: ``gain``, ``max_rate``, ``category``, ``name``.
 
     Raises:
-        TaskError: ``band <= 0``, ``minimum < 0`` or unknown ``rows``.
+        TaskError: ``band <= 0``, ``minimum < 0``, unknown ``rows`` or
+            ``kernel``.
     """
 
     default_category = Category.PREREQUISITE
@@ -157,9 +163,16 @@ class ManipulabilityTask(InequalityTask):
         *,
         rows: str = "all",
         frame: str | None = None,
+        kernel: str = "numba",
         **kwargs: Any,
     ) -> None:
         super().__init__(minimum=minimum, band=band, **kwargs)
+        if kernel not in _KERNELS:
+            raise TaskError(
+                f"{self._label()}: kernel must be one of {list(_KERNELS)}, got {kernel!r}"
+            )
+        self.kernel = kernel
+        self._compiled: Any = None
         if not float(minimum) >= 0.0:
             raise TaskError(f"{self._label()}: minimum must be >= 0, got {minimum!r}")
         if rows not in self._ROWS:
@@ -179,6 +192,20 @@ class ManipulabilityTask(InequalityTask):
         return float(self.value(robot)[0])
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if self.kernel == "numba" and self._arm.start == 0:
+            kernel = self._compiled
+            if kernel is None:
+                from ._kernels import manipulability_gradient  # numba: on first use only
+
+                kernel = self._compiled = manipulability_gradient
+            rows = self._ROWS[self.rows]
+            J = np.zeros((1, robot.n))
+            mu = kernel(robot.frame_jacobian(self._fid), self._arm.stop, rows.start, rows.stop, J[0])
+            return np.array((mu,)), J
+        return self._evaluate_numpy(robot)
+
+    def _evaluate_numpy(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_evaluate` in numpy: the reference of the compiled kernel."""
         J6 = robot.frame_jacobian(self._fid)[:, self._arm]
         rows = self._ROWS[self.rows]
         Jr = J6[rows]

@@ -1,0 +1,88 @@
+"""Compiled kernels of the tasks' hot path (numba).
+
+Each kernel has its numpy reference in the task that calls it (selected
+with the task's ``kernel="numpy"``) and the tests cross-check the two. This
+module imports numba: a task imports it on its first evaluation with
+``kernel="numba"``, never at ``import tpqp`` or ``import tpqp.tasks``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["manipulability_gradient"]
+
+
+@njit(cache=True)
+def manipulability_gradient(
+    J6: np.ndarray, joints: int, first: int, last: int, gradient: np.ndarray
+) -> float:
+    """``mu = prod(svd(J6[first:last, :joints]))`` and its gradient over the arm joints.
+
+    The same formulas as ``ManipulabilityTask._evaluate_numpy``:
+    ``G = U diag(prod_{i != k} s_i) V^T`` (zero outside rows
+    ``first:last``), then ``dmu/dq_j = w_j . sum_{i >= j} (v_i x Gv_i + w_i x
+    Gw_i) + v_j . sum_{i < j} (Gv_i x w_i)``, each sum accumulated in one
+    pass over the joints.
+
+    Args:
+        J6: frame Jacobian, rows ``[v; w]``, shape (6, >= joints); the arm
+            joints are its first ``joints`` columns.
+        joints: number of arm joints ``l``.
+        first, last: the rows of ``J6`` whose manipulability it is.
+        gradient: output, shape (>= joints,): ``dmu/dq`` written in ``[:joints]``.
+
+    Returns:
+        ``mu``.
+    """
+    l = joints  # noqa: E741 - the arm's joint count, as in the formulas
+    r = last - first
+    Jr = np.empty((r, l))  # contiguous, for LAPACK
+    for i in range(r):
+        for j in range(l):
+            Jr[i, j] = J6[first + i, j]
+    U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
+    k = s.shape[0]
+    mu = 1.0
+    for i in range(k):
+        mu *= s[i]
+    others = np.empty(k)  # coefficient of each singular value in d(prod s)
+    if s[k - 1] > 1e-9 * s[0]:
+        for i in range(k):
+            others[i] = mu / s[i]
+    else:  # (near-)singular: the products of the others, no division
+        prefix = 1.0
+        for i in range(k):
+            others[i] = prefix
+            prefix *= s[i]
+        suffix = 1.0
+        for i in range(k - 1, -1, -1):
+            others[i] *= suffix
+            suffix *= s[i]
+    G = np.zeros((6, l))
+    for a in range(r):
+        for b in range(l):
+            total = 0.0
+            for i in range(k):
+                total += U[a, i] * others[i] * Vt[i, b]
+            G[first + a, b] = total
+    a0 = a1 = a2 = 0.0  # sum over i >= j of v_i x Gv_i + w_i x Gw_i
+    for j in range(l - 1, -1, -1):
+        v0, v1, v2 = J6[0, j], J6[1, j], J6[2, j]
+        w0, w1, w2 = J6[3, j], J6[4, j], J6[5, j]
+        g0, g1, g2 = G[0, j], G[1, j], G[2, j]
+        h0, h1, h2 = G[3, j], G[4, j], G[5, j]
+        a0 += (v1 * g2 - v2 * g1) + (w1 * h2 - w2 * h1)
+        a1 += (v2 * g0 - v0 * g2) + (w2 * h0 - w0 * h2)
+        a2 += (v0 * g1 - v1 * g0) + (w0 * h1 - w1 * h0)
+        gradient[j] = w0 * a0 + w1 * a1 + w2 * a2
+    b0 = b1 = b2 = 0.0  # sum over i < j of Gv_i x w_i
+    for j in range(l):
+        gradient[j] += J6[0, j] * b0 + J6[1, j] * b1 + J6[2, j] * b2
+        g0, g1, g2 = G[0, j], G[1, j], G[2, j]
+        w0, w1, w2 = J6[3, j], J6[4, j], J6[5, j]
+        b0 += g1 * w2 - g2 * w1
+        b1 += g2 * w0 - g0 * w2
+        b2 += g0 * w1 - g1 * w0
+    return mu
