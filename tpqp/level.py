@@ -39,6 +39,7 @@ __all__ = [
     "as_hierarchy",
     "real_array",
     "minimum_velocity_level",
+    "split_checked",
     "split_levels",
     "validate_hierarchy",
     "with_minimum_velocity",
@@ -511,36 +512,63 @@ def split_levels(
             "(4, M), and sizes summing to M with one hard flag and one name per level; got "
             f"J {getattr(J, 'shape', None)}, V {getattr(V, 'shape', None)}, sizes {list(sizes)}"
         )
-    bounds = [0]
+    slices = []
+    start = 0
     for size in sizes:
-        bounds.append(bounds[-1] + size)
+        slices.append(slice(start, start + size))
+        start += size
+    flags = [
+        flag
+        if type(flag) is bool
+        else check_flag(flag, "hard", _label(str(name), k), error=ProblemError)
+        for k, (flag, name) in enumerate(zip(hard, names, strict=True))
+    ]
+    return split_checked(J, V, slices, flags, [str(name) for name in names])
+
+
+def split_checked(
+    J: NDArray[np.float64],
+    V: NDArray[np.float64],
+    slices: Sequence[slice],
+    hard: Sequence[bool],
+    names: Sequence[str],
+) -> list[Level]:
+    """:func:`split_levels` for a layout already checked: the values alone are checked.
+
+    For a caller that checked the layout once (:class:`tpqp.tasks.PriorityStack`
+    records it at its first build): ``J`` (M, n) and ``V`` (4, M) float64
+    C-contiguous arrays it created, ``slices`` the rows of each level
+    (``slice(a, b)``, consecutive, covering ``0:M``), ``hard`` bools,
+    ``names`` strs. Only the values are new, and they are checked here as by
+    :func:`split_levels`; the layout is the caller's responsibility.
+
+    Raises:
+        ProblemError: a bad value: the constructor's message for the first
+            bad level (level, row, field).
+    """
     if not _values_ok(J, V):
-        for k, name in enumerate(names):  # the first bad level raises, with its message
-            a, b = bounds[k], bounds[k + 1]
-            Level(J[a:b], V[0, a:b], V[1, a:b], V[2, a:b], V[3, a:b], hard[k], str(name))
+        for rows, flag, name in zip(slices, hard, names, strict=True):  # the first bad one raises
+            Level(J[rows], V[0, rows], V[1, rows], V[2, rows], V[3, rows], flag, name)
     J.flags.writeable = False
     V.flags.writeable = False
     xdot, activation, lower, upper = V
     n = J.shape[1]
     levels: list[Level] = []
-    for k, name in enumerate(names):
-        a, b = bounds[k], bounds[k + 1]
-        flag = hard[k]
-        if type(flag) is not bool:
-            flag = check_flag(flag, "hard", _label(str(name), k), error=ProblemError)
+    append = levels.append
+    for rows, flag, name in zip(slices, hard, names, strict=True):
         level = _Unfrozen(
-            J[a:b],
-            xdot[a:b],
-            activation[a:b],
-            lower[a:b],
-            upper[a:b],
+            J[rows],
+            xdot[rows],
+            activation[rows],
+            lower[rows],
+            upper[rows],
             flag,
-            name if type(name) is str else str(name),
-            b - a,
+            name,
+            rows.stop - rows.start,
             n,
         )
         level.__class__ = Level  # type: ignore[assignment]  # same slots: see _Unfrozen
-        levels.append(cast(Level, level))
+        append(cast(Level, level))
     return levels
 
 

@@ -30,7 +30,8 @@ def manipulability_gradient(
         J6: frame Jacobian, rows ``[v; w]``, shape (6, >= joints); the arm
             joints are its first ``joints`` columns.
         joints: number of arm joints ``l``.
-        first, last: the rows of ``J6`` whose manipulability it is.
+        first: the first row of ``J6`` whose manipulability it is.
+        last: one past its last row (``rows = first:last``).
         gradient: output, shape (>= joints,): ``dmu/dq`` written in ``[:joints]``.
 
     Returns:

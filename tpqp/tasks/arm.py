@@ -200,7 +200,8 @@ class ManipulabilityTask(InequalityTask):
                 kernel = self._compiled = manipulability_gradient
             rows = self._ROWS[self.rows]
             J = np.zeros((1, robot.n))
-            mu = kernel(robot.frame_jacobian(self._fid), self._arm.stop, rows.start, rows.stop, J[0])
+            J6 = robot.frame_jacobian(self._fid)
+            mu = kernel(J6, self._arm.stop, rows.start, rows.stop, J[0])
             return np.array((mu,)), J
         return self._evaluate_numpy(robot)
 

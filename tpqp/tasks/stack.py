@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._util import check_flag
-from ..level import Level, split_levels
+from ..level import Level, split_checked, split_levels
 from .actions import ActionManager
 from .exceptions import TaskError
 from .robot import Robot
@@ -25,8 +25,10 @@ from .task import Task, TaskRows
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
 
 _FLOAT = np.dtype(np.float64)
-#: (rows per task, rows per level, n, structure): see PriorityStack._fast_levels
-_Layout = tuple[list[int], list[int], int, tuple[object, ...]]
+#: (per task its J's shape and its vectors', per level its rows, hard flag and name,
+#: structure): see PriorityStack._fast_levels
+_Shapes = list[tuple[tuple[int, ...], tuple[int, ...]]]
+_Layout = tuple[_Shapes, list[slice], list[bool], list[str], tuple[object, ...]]
 
 
 class PriorityGroup:
@@ -144,7 +146,6 @@ class PriorityStack:
                     )
         self.actions = actions
         self._layout: _Layout | None = None
-        self._names: list[str] = []
         if robot is not None:
             self.bind(robot)
 
@@ -212,14 +213,15 @@ class PriorityStack:
     ) -> list[Level] | None:
         """The levels through the layout of the previous build, or None if it does not apply.
 
-        The layout (rows per task and per level, the width ``n``, what they
-        depend on) is recorded by :meth:`_levels`, the full path, at the
-        first build and whenever the structure changes: another model; a
-        group added, removed or changed, its hard flag or name; a task's row
-        count; rows that do not stack. When the rows fit it, they are stacked
-        into two new arrays with one call each, the shapes checked per task
-        (cheap: a task may change its rows at any step) and the values, what
-        is new, by :func:`tpqp.level.split_levels`'s one vectorized test.
+        The layout (each task's shapes, each level's rows, hard flag and
+        name, what they depend on) is recorded by :meth:`_levels`, the full
+        path, at the first build and whenever the structure changes: another
+        model; a group added, removed or changed, its hard flag or name; a
+        task's row count; rows that do not stack. When the rows fit it, they
+        are stacked into two new arrays with one call each, the shapes
+        checked per task (cheap: a task may change its rows at any step) and
+        the values, what is new, by :func:`tpqp.level.split_checked`'s one
+        vectorized test.
 
         Nothing is written in place: the levels of a build stay valid after
         the next build. A :class:`tpqp.Solution` keeps its levels (for its
@@ -228,14 +230,21 @@ class PriorityStack:
         refreshed in place would change under both. New arrays cost two
         allocations per step.
         """
-        task_rows, sizes, n, structure = layout
+        shapes, slices, hard, names, structure = layout
+        if self._structure(robot) != structure:
+            return None
         try:
-            if (
-                [r.J.shape[0] for r in flat] != task_rows
-                or not _rows_aligned(flat)
-                or self._structure(robot) != structure
-            ):
-                return None
+            for r, (J_shape, rows) in zip(flat, shapes, strict=True):
+                # stacked, vectors of other lengths could still add up to the right total
+                # and shift the rows of the tasks after them: every task checked
+                if not (
+                    r.J.shape == J_shape
+                    and r.xdot.shape == rows
+                    and r.activation.shape == rows
+                    and r.lower.shape == rows
+                    and r.upper.shape == rows
+                ):
+                    return None
             J = np.concatenate([r.J for r in flat], axis=0)
             V = np.concatenate(
                 [r.xdot for r in flat]
@@ -245,11 +254,11 @@ class PriorityStack:
             ).reshape(4, J.shape[0])
         except (AttributeError, TypeError, ValueError):
             return None  # rows that do not stack: the full path says why
-        if J.dtype != _FLOAT or V.dtype != _FLOAT or J.shape[1] != n:
+        if J.dtype != _FLOAT or V.dtype != _FLOAT:
             return None
-        # the values are new: split_levels checks them (one vectorized test) and, on a bad
+        # the values are new: split_checked checks them (one vectorized test) and, on a bad
         # value, raises the constructor's message for the first bad level, as the full path
-        return split_levels(J, V, sizes, [g.hard for g in self.groups], self._names)
+        return split_checked(J, V, slices, hard, names)
 
     def _levels(
         self, flat: list[TaskRows], all_rows: list[list[TaskRows]], robot: Robot
@@ -281,10 +290,15 @@ class PriorityStack:
             return [_level(rows, group) for rows, group in zip(all_rows, groups, strict=True)]
         sizes = [sum(r.J.shape[0] for r in rows) for rows in all_rows]
         hard = [group.hard for group in groups]
-        names = [group.name for group in groups]
+        names = [str(group.name) for group in groups]
         levels = split_levels(J, V, sizes, hard, names)
-        self._names = names
-        self._layout = ([r.J.shape[0] for r in flat], sizes, J.shape[1], self._structure(robot))
+        slices = []
+        first = 0
+        for size in sizes:
+            slices.append(slice(first, first + size))
+            first += size
+        shapes = [(r.J.shape, r.J.shape[:1]) for r in flat]
+        self._layout = (shapes, slices, hard, names, self._structure(robot))
         return levels
 
     def __repr__(self) -> str:

@@ -413,7 +413,27 @@ class InequalityTask(Task):
             self._mode = "both"
         else:
             self._mode = "mixed"
-        self._row_constants = (minimum.tolist(), maximum.tolist(), band.tolist())
+        # per row, for _scalar_rows: which threshold rules it (0 the minimum, 1 the maximum,
+        # 2 the nearer one), the thresholds, the band, the middle and both x_star
+        self._row_constants = [
+            (
+                2 if has_min and has_max else (0 if has_min else 1),
+                x_min,
+                x_max,
+                width,
+                0.5 * (x_min + x_max),
+                x_min + width,
+                x_max - width,
+            )
+            for x_min, x_max, width, has_min, has_max in zip(
+                minimum.tolist(),
+                maximum.tolist(),
+                band.tolist(),
+                (minimum > -np.inf).tolist(),
+                (maximum < np.inf).tolist(),
+                strict=True,
+            )
+        ]
         self._no_lower = np.full(m, -np.inf)
         self._no_upper = np.full(m, np.inf)
         self._no_lower.flags.writeable = False
@@ -497,23 +517,21 @@ class InequalityTask(Task):
         """
         gain, max_rate = self.gain, self.max_rate
         rates, activations, lowers, uppers = [], [], [], []
-        for value, x_min, x_max, band in zip(x, *self._row_constants, strict=True):
-            has_min, has_max = x_min > -math.inf, x_max < math.inf
-            if has_min and has_max:
-                below = value <= 0.5 * (x_min + x_max)
-            else:
-                below = has_min
-            if below:
+        cos, pi, inf = math.cos, math.pi, math.inf
+        for value, (rule, x_min, x_max, band, middle, star_min, star_max) in zip(
+            x, self._row_constants, strict=True
+        ):
+            if rule == 0 or (rule == 2 and value <= middle):  # ruled by the minimum
                 s = min(max((value - x_min) / band, 0.0), 1.0)
-                x_star = x_min + band
+                x_star = star_min
             else:
                 s = min(max((x_max - value) / band, 0.0), 1.0)
-                x_star = x_max - band
-            a = 0.5 + 0.5 * math.cos(math.pi * s)
+                x_star = star_max
+            a = 0.5 + 0.5 * cos(pi * s)
             rates.append(gain * (x_star - value) if a > 0.0 else 0.0)
             activations.append(a)
-            lowers.append(min(gain * (x_min - value), max_rate) if has_min else -math.inf)
-            uppers.append(max(gain * (x_max - value), -max_rate) if has_max else math.inf)
+            lowers.append(min(gain * (x_min - value), max_rate) if rule != 1 else -inf)
+            uppers.append(max(gain * (x_max - value), -max_rate) if rule != 0 else inf)
         if len(rates) == 1:
             rates[0] = max(-max_rate, min(max_rate, rates[0]))  # the norm of one row
         elif max_rate < math.inf:
