@@ -131,6 +131,14 @@ def manipulability_linear(robot, rng):
     return tasks.ManipulabilityTask(0.01, 0.01, rows="linear")
 
 
+def manipulability_angular(robot, rng):
+    return tasks.ManipulabilityTask(0.01, 0.01, rows="angular")
+
+
+def manipulability_numpy(robot, rng):
+    return tasks.ManipulabilityTask(0.01, 0.01, kernel="numpy")
+
+
 def camera_centering(robot, rng):
     R, p = robot.frame_pose("camera")
     target = p + R @ np.array([0.0, 0.0, 3.0]) + rng.uniform(-1.5, 1.5, 3)
@@ -175,6 +183,8 @@ CONFIGURATION_TASKS = {
     "joint limits": joint_limits,
     "manipulability": manipulability,
     "manipulability (linear rows)": manipulability_linear,
+    "manipulability (angular rows)": manipulability_angular,
+    "manipulability (numpy kernel)": manipulability_numpy,
     "camera centering": camera_centering,
     "vehicle alignment": vehicle_alignment,
     "vehicle alignment (3-D)": vehicle_alignment_3d,
@@ -282,7 +292,13 @@ def test_fixed_base_arm_jacobians(variant):
     rng = np.random.default_rng(11)
     for _ in range(N_CONFIGURATIONS):
         arm.set_state(rng.uniform(arm.joint_lower, arm.joint_upper))
-        for factory in (tool_position, tool_orientation, manipulability, joint_limits):
+        for factory in (
+            tool_position,
+            tool_orientation,
+            manipulability,
+            manipulability_numpy,
+            joint_limits,
+        ):
             task = factory(arm, rng)
             J_fd = finite_difference(arm, task.value)
             assert np.abs(task.jacobian(arm) - J_fd).max() < TOLERANCE

@@ -215,6 +215,32 @@ def test_manipulability_is_product_of_singular_values(robot):
     assert not tasks.ManipulabilityTask().jacobian(robot)[:, robot.n_arm :].any()
 
 
+@pytest.mark.parametrize("rows", ["all", "linear", "angular"])
+def test_manipulability_kernel_matches_numpy(robot, rows):
+    """The compiled value and gradient against the numpy reference, singular states included."""
+    rng = np.random.default_rng(4)
+    compiled = tasks.ManipulabilityTask(rows=rows)
+    reference = tasks.ManipulabilityTask(rows=rows, kernel="numpy")
+    compiled.bind(robot)
+    reference.bind(robot)
+    singular = 0
+    for k in range(300):
+        q = rng.uniform(robot.joint_lower, robot.joint_upper)
+        if k % 3 == 0:  # stretched: elbow and wrist straight, roll axes aligned
+            q[rng.choice(robot.n_arm, size=robot.n_arm // 2, replace=False)] = 0.0
+        place(robot, roll=rng.uniform(-1, 1), yaw=rng.uniform(-3, 3), q=q)
+        x, J = compiled._evaluate(robot)
+        x_ref, J_ref = reference._evaluate(robot)
+        s = np.linalg.svd(robot.frame_jacobian("tool")[reference._ROWS[rows], : robot.n_arm])[1]
+        singular += int(s[-1] <= 1e-9 * s[0])
+        scale = max(1.0, float(np.abs(J_ref).max()))
+        assert abs(x[0] - x_ref[0]) <= 1e-13 * max(1.0, abs(x_ref[0]))
+        assert np.abs(J - J_ref).max() <= 1e-12 * scale
+        assert J.shape == J_ref.shape == (1, robot.n) and not J[0, robot.n_arm :].any()
+    if rows != "angular":  # (aligned joint axes do not make the angular rows rank-deficient)
+        assert singular > 0  # the near-singular branch was exercised
+
+
 def test_obstacle_distance_between_spheres(robot):
     place(robot)
     R, p = robot.frame_pose("tool")
@@ -347,6 +373,8 @@ def test_bad_task_parameters(robot):
         tasks.AltitudeTask([0, 0, 0], seafloor_normal=[0, 0, 0])
     with pytest.raises(TaskError, match="rows must be one of"):
         tasks.ManipulabilityTask(rows="position")
+    with pytest.raises(TaskError, match="kernel must be one of"):
+        tasks.ManipulabilityTask(kernel="c")
     with pytest.raises(TaskError, match="obstacle 0 radius must be >= 0"):
         tasks.ObstacleAvoidanceTask([([0, 0, 0], -1.0)])
     with pytest.raises(TaskError, match="minimum .* above maximum"):
