@@ -41,6 +41,11 @@ def _joint_indices(task: Any, robot: Robot, joints: Sequence[str] | None) -> NDA
     return np.array(indices, dtype=np.intp)
 
 
+def _all_joints(indices: NDArray[np.intp], robot: Robot) -> bool:
+    """Whether ``indices`` are the arm joints in order (``q[indices]`` is ``q``)."""
+    return indices.size == robot.n_arm and bool((indices == np.arange(robot.n_arm)).all())
+
+
 def _selection(indices: NDArray[np.intp], n: int) -> NDArray[np.float64]:
     J = np.zeros((indices.size, n))
     J[np.arange(indices.size), indices] = 1.0
@@ -94,6 +99,7 @@ class JointLimitsTask(InequalityTask):
             name = self.joints[int(np.flatnonzero(~limited)[0])]
             raise TaskError(f"{self._label()}: joint {name!r} has no limits")
         self._indices = indices[limited]
+        self._all_joints = _all_joints(self._indices, robot)
         self._minimum_spec = np.where(np.abs(lower) < _UNLIMITED, lower + self.margin, -np.inf)[
             limited
         ]
@@ -113,7 +119,8 @@ class JointLimitsTask(InequalityTask):
         self._J = _selection(self._indices, robot.n)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return robot.q[self._indices], self._J
+        q = robot.q  # a new array: no need to gather every joint into another one
+        return (q if self._all_joints else q[self._indices]), self._J
 
 
 class ManipulabilityTask(InequalityTask):
@@ -271,6 +278,7 @@ class ArmShapeTask(EqualityTask):
 
     def _bind(self, robot: Robot) -> None:
         self._indices = _joint_indices(self, robot, self.joints)
+        self._all_joints = _all_joints(self._indices, robot)
         if self.target.shape[0] != self._indices.size:
             raise TaskError(
                 f"{self._label()}: preferred has {self.target.shape[0]} entries, robot "
@@ -279,7 +287,8 @@ class ArmShapeTask(EqualityTask):
         self._J = _selection(self._indices, robot.n)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return robot.q[self._indices], self._J
+        q = robot.q  # a new array: no need to gather every joint into another one
+        return (q if self._all_joints else q[self._indices]), self._J
 
 
 class ArmFixedTask(VelocityTask):
