@@ -117,6 +117,7 @@ class TaskRows(NamedTuple):
         return int(self.J.shape[0])
 
 
+_new_rows = tuple.__new__
 _ONES: dict[int, NDArray[np.float64]] = {}
 
 
@@ -262,7 +263,10 @@ class Task(abc.ABC):
         xdot, activation, lower, upper = self._objective(x)
         if transition != 1.0:
             activation = activation * transition
-        return TaskRows(self.name, self.kind, self.category, x, J, xdot, activation, lower, upper)
+        # tuple.__new__ directly: the NamedTuple's own __new__ is a Python call around it
+        return _new_rows(
+            TaskRows, (self.name, self.kind, self.category, x, J, xdot, activation, lower, upper)
+        )
 
     def reference_rate(self, robot: Robot) -> NDArray[np.float64]:
         """Reference rate ``xbar_dot`` at the robot's state, shape (m,)."""
