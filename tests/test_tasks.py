@@ -482,6 +482,62 @@ def test_stack_build_names_the_level_of_a_bad_task(robot):
     assert problem.levels[1].J.shape == (2, robot.n) and (problem.levels[1].J == 1e307).all()
 
 
+def test_compiled_row_check_agrees_with_the_numpy_one():
+    """rows_valid against tpqp.level._values_ok, on valid rows and on every kind of bad value."""
+    from tpqp.level import _values_ok
+    from tpqp.tasks._kernels import rows_valid
+
+    rng = np.random.default_rng(5)
+    bad_values = {
+        (0, None): [np.nan, np.inf, -np.inf],  # J
+        (1, 0): [np.nan, np.inf, -np.inf],  # xdot
+        (1, 1): [np.nan, -1e-300, 1.0 + 1e-15, np.inf],  # activation
+        (1, 2): [np.nan, np.inf],  # lower (+inf, or above upper: below)
+        (1, 3): [np.nan, -np.inf],  # upper
+    }
+    seen = {True: 0, False: 0}
+    for k in range(600):
+        M, n = int(rng.integers(0, 12)), int(rng.integers(1, 8))
+        J = rng.normal(size=(M, n))
+        xdot = rng.normal(size=M)
+        lower = xdot - rng.uniform(0.0, 1.0, M) * (rng.uniform(size=M) < 0.5)
+        upper = np.where(rng.uniform(size=M) < 0.3, np.inf, xdot + rng.uniform(0.0, 1.0, M))
+        lower = np.where(rng.uniform(size=M) < 0.3, -np.inf, lower)
+        V = np.array((xdot, rng.choice([0.0, 0.3, 1.0], M), lower, upper))
+        if M and k % 2:
+            (which, field), values = list(bad_values.items())[k % len(bad_values)]
+            row = int(rng.integers(M))
+            value = values[(k // 10) % len(values)]
+            if which == 0:
+                J[row, int(rng.integers(n))] = value
+            else:
+                V[field, row] = value
+            if k % 5 == 0:  # lower above upper
+                V[2, row], V[3, row] = 1.0, 0.5
+        with np.errstate(invalid="ignore"):  # inf - inf: NaN, which both refuse
+            expected = _values_ok(J, V)
+        assert rows_valid(J, V) is expected
+        seen[expected] += 1
+    assert min(seen.values()) > 100
+
+
+def test_stack_kernels_build_the_same_levels(robot):
+    rng = np.random.default_rng(6)
+    groups = [
+        [tasks.JointLimitsTask()],
+        [tasks.ManipulabilityTask(kernel="numpy")],
+        [tasks.ToolPositionTask([1.0, 0.0, -20.0])],
+        [tasks.MinimumVelocityTask()],
+    ]
+    compiled = tasks.PriorityStack(groups, robot=robot)
+    reference = tasks.PriorityStack(groups, robot=robot, kernel="numpy")
+    for _ in range(5):
+        place(robot, q=rng.uniform(robot.joint_lower, robot.joint_upper))
+        _assert_same_levels(compiled.build(robot).levels, reference.build(robot).levels)
+    with pytest.raises(TaskError, match="kernel must be one of"):
+        tasks.PriorityStack(groups, kernel="C")
+
+
 @pytest.mark.parametrize("hard", ["True", 1, None, np.array([True])])
 def test_priority_group_hard_must_be_a_bool(hard):
     with pytest.raises(TaskError, match="hard must be True or False"):

@@ -532,6 +532,8 @@ def split_checked(
     slices: Sequence[slice],
     hard: Sequence[bool],
     names: Sequence[str],
+    *,
+    values_checked: bool = False,
 ) -> list[Level]:
     """:func:`split_levels` for a layout already checked: the values alone are checked.
 
@@ -542,11 +544,14 @@ def split_checked(
     ``names`` strs. Only the values are new, and they are checked here as by
     :func:`split_levels`; the layout is the caller's responsibility.
 
+    ``values_checked=True`` says the caller has run the same value test
+    itself and it passed (the stack runs it compiled); it is not run again.
+
     Raises:
         ProblemError: a bad value: the constructor's message for the first
             bad level (level, row, field).
     """
-    if not _values_ok(J, V):
+    if not values_checked and not _values_ok(J, V):
         for rows, flag, name in zip(slices, hard, names, strict=True):  # the first bad one raises
             Level(J[rows], V[0, rows], V[1, rows], V[2, rows], V[3, rows], flag, name)
     J.flags.writeable = False

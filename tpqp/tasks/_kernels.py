@@ -8,10 +8,42 @@ module imports numba: a task imports it on its first evaluation with
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
-__all__ = ["manipulability_gradient"]
+__all__ = ["manipulability_gradient", "rows_valid"]
+
+
+@njit(cache=True)
+def rows_valid(J: np.ndarray, V: np.ndarray) -> bool:
+    """The value test of stacked level rows in one pass (``tpqp.level._values_ok``'s rules).
+
+    True means valid: ``J`` and ``xdot = V[0]`` finite (their sum is: NaN and
+    infinities propagate through it), every activation ``V[1]`` in [0, 1],
+    and ``upper - lower >= 0`` row by row (``V[3] - V[2]``: False, or NaN,
+    exactly when ``lower > upper``, ``lower = +inf`` or ``upper = -inf``).
+    False may be a false alarm (a sum of finite entries that overflows):
+    the caller then runs the full validation, which names the field.
+
+    Args:
+        J: stacked Jacobians, shape (M, n).
+        V: ``(xdot, activation, lower, upper)`` of the same rows, shape (4, M).
+    """
+    M, n = J.shape
+    total = 0.0
+    for i in range(M):
+        for j in range(n):
+            total += J[i, j]
+    for i in range(M):
+        total += V[0, i]
+        a = V[1, i]
+        if not (a >= 0.0 and a <= 1.0):
+            return False
+        if not (V[3, i] - V[2, i] >= 0.0):
+            return False
+    return math.isfinite(total)
 
 
 @njit(cache=True)

@@ -10,7 +10,7 @@ stacked into one level, never mixed across levels.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +25,7 @@ from .task import Task, TaskRows
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
 
 _FLOAT = np.dtype(np.float64)
+_KERNELS = ("numba", "numpy")
 #: (per task its J's shape and its vectors', per level its rows, hard flag and name,
 #: structure): see PriorityStack._fast_levels
 _Shapes = list[tuple[tuple[int, ...], tuple[int, ...]]]
@@ -106,10 +107,16 @@ class PriorityStack:
             multiply the tasks' activations (tasks in no action: 1).
         robot: if given, every task is bound to it now, so that a bad frame
             name or size fails here rather than at the first build.
+        kernel: ``"numba"`` (default): the builds after the first check the
+            values of the stacked rows in one compiled pass
+            (:func:`tpqp.tasks._kernels.rows_valid`, loaded on the second
+            build); ``"numpy"``: with numpy reductions, the reference. Both
+            apply the same rules and raise the same errors.
 
     Raises:
         TaskError: no group, a task in two groups, an action task missing
-            from the stack, or (with ``robot``) a task that does not fit it.
+            from the stack, an unknown ``kernel``, or (with ``robot``) a task
+            that does not fit it.
         tpqp.robots.ModelError: (with ``robot``) an unknown frame name.
     """
 
@@ -119,7 +126,14 @@ class PriorityStack:
         *,
         actions: ActionManager | None = None,
         robot: Robot | None = None,
+        kernel: str = "numba",
     ) -> None:
+        if kernel not in _KERNELS:
+            raise TaskError(
+                f"PriorityStack: kernel must be one of {list(_KERNELS)}, got {kernel!r}"
+            )
+        self.kernel = kernel
+        self._rows_valid: Callable[[np.ndarray, np.ndarray], bool] | None = None
         if isinstance(groups, (Task, PriorityGroup)) or len(groups) == 0:
             raise TaskError("PriorityStack needs a sequence of groups (at least one)")
         self.groups: list[PriorityGroup] = []
@@ -256,9 +270,17 @@ class PriorityStack:
             return None  # rows that do not stack: the full path says why
         if J.dtype != _FLOAT or V.dtype != _FLOAT:
             return None
-        # the values are new: split_checked checks them (one vectorized test) and, on a bad
-        # value, raises the constructor's message for the first bad level, as the full path
-        return split_checked(J, V, slices, hard, names)
+        # the values are new: checked in one compiled pass, or by split_checked (one
+        # vectorized test), which on a bad value raises the constructor's message for the
+        # first bad level, as the full path
+        valid = False
+        if self.kernel == "numba":
+            if self._rows_valid is None:
+                from ._kernels import rows_valid  # numba: on first use only
+
+                self._rows_valid = rows_valid
+            valid = self._rows_valid(J, V)
+        return split_checked(J, V, slices, hard, names, values_checked=valid)
 
     def _levels(
         self, flat: list[TaskRows], all_rows: list[list[TaskRows]], robot: Robot
