@@ -12,6 +12,7 @@ QP at an exact, KKT-checked point, so they must agree on the status and on
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 
@@ -20,7 +21,7 @@ import pytest
 
 import tpqp
 from tpqp import Level, Status
-from tpqp.problems import FUZZ_KINDS, fuzz_case, stack_of_tasks
+from tpqp.problems import FUZZ_KINDS, stack_of_tasks
 
 pytest.importorskip("numba")
 pytest.importorskip("daqp")
@@ -35,25 +36,24 @@ SIZES = (3, 6, 13)
 COMPILED = {"hqp": "active-set", "hqp-daqp": "daqp", "hqp-quadprog": "quadprog"}
 
 
-def pair(name: str) -> tuple[tpqp.Solver, tpqp.Solver]:
-    """The compiled backend (warmed up) and its Python reference."""
+def warmed(name: str) -> tpqp.Solver:
+    """The compiled backend, warmed up (its Python reference: ``fuzz_references``)."""
     compiled = tpqp.Solver(name, on_failure="return", kernel="numba")
     compiled.backend.warmup()
-    reference = tpqp.Solver(name, on_failure="return", kernel="numpy")
-    return compiled, reference
+    return compiled
 
 
 @pytest.fixture(scope="module")
 def solvers() -> tuple[tpqp.Solver, tpqp.Solver]:
-    return pair("hqp")
+    return warmed("hqp"), tpqp.Solver("hqp", on_failure="return", kernel="numpy")
 
 
 @pytest.fixture(scope="module", params=list(COMPILED))
-def backends(request) -> tuple[str, tpqp.Solver, tpqp.Solver]:
-    compiled, reference = pair(request.param)
+def backends(request) -> tuple[str, tpqp.Solver]:
+    compiled = warmed(request.param)
     if not compiled.backend.compiled:  # the C library is not one its binding verified
         pytest.skip(f"{request.param}: no compiled cascade ({COMPILED[request.param]})")
-    return request.param, compiled, reference
+    return request.param, compiled
 
 
 def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
@@ -78,7 +78,9 @@ def violations(levels: list[Level], ydot: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("kind", FUZZ_KINDS)
-def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, backends):
+def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(
+    kind, backends, fuzz_references
+):
     """Same status; ``ydot`` to 1e-10 (relative to its size) where the optimum is unique.
 
     The lexicographic minimum-norm optimum is unique, but each cascade holds a
@@ -88,35 +90,54 @@ def test_compiled_cascade_matches_the_python_cascade_on_fuzz_stacks(kind, backen
     of the margin, so where ``ydot`` differs by more than 1e-10 the per-level
     violations, computed here, must agree to 1e-9 instead. Stacks whose rows
     overflow when squared (``extreme``) are compared in the same way, relative
-    to their size.
+    to their size. The references are shared with the other tests of the
+    session that compare against the same Python cascade (tests/conftest.py).
     """
-    name, compiled, reference = backends
+    name, compiled = backends
     unique = 0
     reruns = 0
-    for n in SIZES:
-        for seed in SEEDS:
-            case = fuzz_case(kind, n, seed)
-            a = compiled.solve(case.levels)
-            b = reference.solve(case.levels)
-            reruns += "kernel_fallback" in a.extras
-            assert a.status is b.status, (name, case, a.native_status, b.native_status)
-            assert a.failed_level == b.failed_level, (name, case)
-            if a.status is not Status.SOLVED:
-                assert not a.ok and a.failed_level is not None, case
-                continue
-            assert np.isfinite(a.ydot).all(), case
-            scale = 1.0 + float(np.abs(b.ydot).max())
-            if np.abs(a.ydot - b.ydot).max() <= 1e-10 * scale:
-                unique += 1
-                continue
-            va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
-            np.testing.assert_allclose(
-                va, vb, rtol=0, atol=1e-9 * scale, err_msg=f"{name} {case!r}"
-            )
+    for case in fuzz_references.cases(kind, SIZES, SEEDS):
+        a = compiled.solve(case.levels)
+        b = fuzz_references.reference(name, case)
+        reruns += "kernel_fallback" in a.extras
+        assert a.status is b.status, (name, case, a.native_status, b.native_status)
+        assert a.failed_level == b.failed_level, (name, case)
+        if a.status is not Status.SOLVED:
+            assert not a.ok and a.failed_level is not None, case
+            continue
+        assert np.isfinite(a.ydot).all(), case
+        scale = 1.0 + float(np.abs(b.ydot).max())
+        if np.abs(a.ydot - b.ydot).max() <= 1e-10 * scale:
+            unique += 1
+            continue
+        va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
+        np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale, err_msg=f"{name} {case!r}")
     # the ydot comparison is not vacuous: a third of the stacks at least agree to 1e-10
     assert unique >= len(SIZES) * len(SEEDS) // 3, unique
     # and it compares the compiled cascade: the Python path reran a tenth at most
     assert reruns <= len(SIZES) * len(SEEDS) // 10, (name, reruns)
+
+
+def test_hqp_reference_is_the_daqp_cascade_where_no_fallback_ran(fuzz_references):
+    """The fuzz test takes ``hqp``'s Python reference from ``hqp-daqp``'s answer where
+    that one is solved with no fallback (tests/conftest.py): ``hqp`` (daqp, quadprog
+    fallback) solved itself returns the same answer, bit for bit, on 4 seeds of every
+    kind and size."""
+    hqp = tpqp.Solver("hqp", kernel="numpy", on_failure="return")
+    shared = 0
+    for kind in FUZZ_KINDS:
+        for case in fuzz_references.cases(kind, SIZES, range(4)):
+            daqp = fuzz_references.reference("hqp-daqp", case)
+            if daqp.status is not Status.SOLVED or daqp.extras["fallbacks"]:
+                continue
+            a = hqp.solve(case.levels)
+            assert a.status is daqp.status and a.failed_level == daqp.failed_level, case
+            assert a.ranks == daqp.ranks and a.extras["paths"] == daqp.extras["paths"], case
+            assert a.extras["fallbacks"] == [], case
+            np.testing.assert_array_equal(a.ydot, daqp.ydot, err_msg=repr(case))
+            assert fuzz_references.reference("hqp", case) is daqp
+            shared += 1
+    assert shared >= len(FUZZ_KINDS) * len(SIZES) * 4 // 2, shared
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -127,18 +148,26 @@ def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(se
     one-shot hierarchy minimizing raw violations (``raw_violations=True``; its
     default minimizes row-normalized ones, another optimum here), to DAQP's
     tolerance."""
-    name, compiled, _ = backends
+    name, compiled = backends
     levels = stack_of_tasks(seed)
     a = compiled.solve(levels)
     assert a.ok and "kernel_fallback" not in a.extras
     solver = COMPILED[name]
     accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form")
     assert all(path in accepted for path in a.extras["paths"]), a.extras["paths"]
-    b = tpqp.solve(levels, "hqp-quadprog", kernel="numpy", on_failure="return")
+    b, c = stack_of_tasks_references(seed)
     if b.ok:
         np.testing.assert_allclose(a.ydot, b.ydot, atol=1e-9)
-    c = tpqp.solve(levels, "daqp-hier", raw_violations=True)
     np.testing.assert_allclose(a.ydot, c.ydot, atol=1e-7)
+
+
+@functools.cache
+def stack_of_tasks_references(seed: int) -> tuple[tpqp.Solution, tpqp.Solution]:
+    """The quadprog cascade's and DAQP's raw-violation hierarchy's answers (once per seed,
+    for every compiled backend)."""
+    levels = stack_of_tasks(seed)
+    b = tpqp.solve(levels, "hqp-quadprog", kernel="numpy", on_failure="return")
+    return b, tpqp.solve(levels, "daqp-hier", raw_violations=True)
 
 
 def test_an_infeasible_hard_level_fails_at_that_level(solvers):

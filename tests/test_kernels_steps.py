@@ -17,7 +17,7 @@ import pytest
 import tpqp
 from tpqp import Level, Status
 from tpqp.backends.hqp_ import HierarchicalQP, LevelStep, _Held, prepare_level
-from tpqp.problems import FUZZ_KINDS, fuzz_case
+from tpqp.problems import FUZZ_KINDS
 
 pytest.importorskip("numba")
 steps = pytest.importorskip("tpqp.kernels.steps")
@@ -244,7 +244,7 @@ SIZES = (3, 6, 13)
 
 
 @pytest.mark.parametrize("solver", list(FUZZ_SEEDS))
-def test_compiled_glue_matches_numpy_on_fuzz_stacks(solver):
+def test_compiled_glue_matches_numpy_on_fuzz_stacks(solver, fuzz_references):
     """Same status, level and paths; ``ydot`` to 1e-10 (relative) where the optimum is unique.
 
     Both kernels call the same QP solver on the same level QPs (to round-off)
@@ -254,39 +254,40 @@ def test_compiled_glue_matches_numpy_on_fuzz_stacks(solver):
     differs by more than 1e-10 the level is degenerate (several optimal faces;
     a held row's margin of 1e-10 lets a lower level move by up to its square
     root): the per-level violations, computed here, must then agree to 1e-9.
+
+    The reference is ``hqp-<solver>``'s Python cascade, the same cascade as the
+    compiled side's but for the kernel, shared with the other tests of the
+    session that compare against it (tests/conftest.py).
     """
     pytest.importorskip(solver if solver != "proxqp" else "proxsuite")
-    # daqp given as a mapping: its Python cascade (a solver name runs the whole
+    # the solver given as a mapping: the Python cascade (daqp by name runs the whole
     # compiled cascade over DAQP's C API with kernel="numba", checked elsewhere)
     options = {"solver": {"default": solver}, "fallback": None, "on_failure": "return"}
     compiled = tpqp.Solver("hqp", kernel="numba", **options)
-    reference = tpqp.Solver("hqp", kernel="numpy", **options)
     assert not compiled.backend.compiled
     unique = solved = total = moved = 0
     for kind in FUZZ_KINDS:
-        for n in SIZES:
-            for seed in range(FUZZ_SEEDS[solver]):
-                case = fuzz_case(kind, n, seed)
-                a = compiled.solve(case.levels)
-                b = reference.solve(case.levels)
-                total += 1
-                assert a.status is b.status, (case, a.native_status, b.native_status)
-                assert a.failed_level == b.failed_level, case
-                assert a.ranks == b.ranks, case
-                if a.status is not Status.SOLVED:
-                    continue
-                solved += 1
-                # a closed form whose point lies on a held bound to round-off
-                # (1e-15) is taken by one kernel, the same optimum's QP by the other
-                moved += [p.split(" ")[0] for p in a.extras["paths"]] != [
-                    p.split(" ")[0] for p in b.extras["paths"]
-                ]
-                scale = 1.0 + float(np.abs(b.ydot).max())
-                if np.abs(a.ydot - b.ydot).max() <= 1e-10 * scale:
-                    unique += 1
-                    continue
-                va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
-                np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale, err_msg=repr(case))
+        for case in fuzz_references.cases(kind, SIZES, range(FUZZ_SEEDS[solver])):
+            a = compiled.solve(case.levels)
+            b = fuzz_references.reference(f"hqp-{solver}", case)
+            total += 1
+            assert a.status is b.status, (case, a.native_status, b.native_status)
+            assert a.failed_level == b.failed_level, case
+            assert a.ranks == b.ranks, case
+            if a.status is not Status.SOLVED:
+                continue
+            solved += 1
+            # a closed form whose point lies on a held bound to round-off
+            # (1e-15) is taken by one kernel, the same optimum's QP by the other
+            moved += [p.split(" ")[0] for p in a.extras["paths"]] != [
+                p.split(" ")[0] for p in b.extras["paths"]
+            ]
+            scale = 1.0 + float(np.abs(b.ydot).max())
+            if np.abs(a.ydot - b.ydot).max() <= 1e-10 * scale:
+                unique += 1
+                continue
+            va, vb = violations(case.levels, a.ydot), violations(case.levels, b.ydot)
+            np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * scale, err_msg=repr(case))
     assert total == len(FUZZ_KINDS) * len(SIZES) * FUZZ_SEEDS[solver]
     # not vacuous: most stacks are solved, and most solved ones agree to 1e-10
     assert solved >= total // 2 and unique >= solved // 2, (total, solved, unique)
