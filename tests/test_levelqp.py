@@ -126,15 +126,30 @@ def test_polish_finds_the_optimum_from_perturbed_answers():
     assert counted["ok"] > 300  # phase 1 settles on most answers
 
 
-def test_primal_active_set_matches_daqp_and_quadprog_on_10000_qps():
-    """Phase 2 alone (no rounds from a solver's answer) is an exact QP solver."""
-    fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
+@pytest.fixture(scope="module")
+def qps_10000() -> list[tuple]:
+    """The 10,000 QPs of the primal active-set tests, drawn once (seed 1; every
+    second one degenerate): ``(H, f, C, lo, hi, xf)``."""
     rng = np.random.default_rng(1)
+    return [random_qp(rng, degenerate=trial % 2 == 1) for trial in range(10_000)]
+
+
+@pytest.fixture(scope="module")
+def compiled_10000(qps_10000) -> list[tuple]:
+    """The compiled primal active set (phase 2 alone, from the feasible point) on each
+    of the 10,000 QPs, solved once for the tests that check it."""
+    fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
+    return [fast(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000) for H, f, C, lo, hi, xf in qps_10000]
+
+
+def test_primal_active_set_matches_daqp_and_quadprog_on_10000_qps(qps_10000, compiled_10000):
+    """Phase 2 alone (no rounds from a solver's answer) is an exact QP solver."""
     worst = 0.0
     compared = 0
-    for trial in range(10_000):
-        H, f, C, lo, hi, xf = random_qp(rng, degenerate=trial % 2 == 1)
-        xp, code, _, _ = fast(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
+    for trial, ((H, f, C, lo, hi, _), answer) in enumerate(
+        zip(qps_10000, compiled_10000, strict=True)
+    ):
+        xp, code, _, _ = answer
         assert code == POLISH_ACTIVE_SET, (trial, code)
         cost = 0.5 * xp @ H @ xp + f @ xp
         reference, accuracy = reference_optimum(H, f, C, lo, hi)
@@ -396,7 +411,7 @@ def test_a_hard_box_of_rows_of_any_norm_holds():
             assert certificate.ok, certificate.summary()
 
 
-def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
+def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps(qps_10000, compiled_10000):
     """The 10,000 QPs above through both builds: the same outcome; the same point to
     1e-10 where the optimum is unique (``H = A^T A + 1e-3 I``). On the degenerate
     ones (``H = A^T A + 1e-10 I``) both stop where the KKT conditions hold to their
@@ -404,13 +419,10 @@ def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
     along a direction of curvature 1e-10 and the cost by up to about 1e-8 relative
     (trial 9087: 1e-9, both KKT residuals 2e-11): there the cost is compared to the
     1e-8 the daqp/quadprog comparison above holds."""
-    fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
-    rng = np.random.default_rng(1)
-    for trial in range(10_000):
+    answers = zip(qps_10000, compiled_10000, strict=True)
+    for trial, ((H, f, C, lo, hi, xf), b) in enumerate(answers):
         degenerate = trial % 2 == 1
-        H, f, C, lo, hi, xf = random_qp(rng, degenerate=degenerate)
         a = polish_qp(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
-        b = fast(H, f, C, lo, hi, xf, xf, 1e-5, 0, 5000)
         assert a[1] == b[1] == POLISH_ACTIVE_SET, (trial, a[1], b[1])
         ca, cb = (0.5 * p @ H @ p + f @ p for p in (a[0], b[0]))
         if degenerate:
@@ -420,15 +432,12 @@ def test_primal_active_set_numpy_and_compiled_agree_on_the_10000_qps():
             assert abs(ca - cb) <= 1e-10 * (1 + abs(ca)), (trial, ca - cb)
 
 
-def test_a_row_parallel_to_the_working_set_does_not_block_a_round_off_step():
+def test_a_row_parallel_to_the_working_set_does_not_block_a_round_off_step(qps_10000):
     """Trial 7015 of the 10,000 QPs: rows 0 and 1 are the same row; a step of 6e-7
     stopped by the copy of a working-set row at zero length swapped the two forever
     (a cycle the numpy build of the previous QR fell into too)."""
     fast = pytest.importorskip("tpqp.kernels.levelqp_numba").polish_qp
-    rng = np.random.default_rng(1)
-    for trial in range(7016):
-        qp = random_qp(rng, degenerate=trial % 2 == 1)
-    H, f, C, lo, hi, xf = qp
+    H, f, C, lo, hi, xf = qps_10000[7015]
     assert np.array_equal(C[0], C[1])
     reference, accuracy = reference_optimum(H, f, C, lo, hi)
     for solve in (polish_qp, fast):

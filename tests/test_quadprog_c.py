@@ -207,11 +207,17 @@ def dependent_tight_rows(C, lo, hi, x) -> bool:
     return bool(tight.any()) and np.linalg.matrix_rank(C[tight]) < tight.sum()
 
 
-def test_compiled_call_gives_the_bits_of_quadprog_solve_qp(cases):
-    ws = qc.make_workspace(60, 80)  # one workspace for every size
+@pytest.fixture(scope="module")
+def answers(cases) -> list[tuple]:
+    """The compiled call's ``(x, lam, status, iterations)`` on every case, computed once
+    for the tests that check it (one workspace for every size)."""
+    ws = qc.make_workspace(60, 80)
+    return [compiled(H, f, C, lo, hi, ws) for _, (H, f, C, lo, hi) in cases]
+
+
+def test_compiled_call_gives_the_bits_of_quadprog_solve_qp(cases, answers):
     statuses: Counter = Counter()
-    for family, (H, f, C, lo, hi) in cases:
-        x, lam, status, it = compiled(H, f, C, lo, hi, ws)
+    for (family, (H, f, C, lo, hi)), (x, lam, status, it) in zip(cases, answers, strict=True):
         xp, lamp, status_p, it_p = solve_qp_python(H, f, C, lo, hi)
         assert status == status_p, family
         statuses[family, status] += 1
@@ -225,14 +231,12 @@ def test_compiled_call_gives_the_bits_of_quadprog_solve_qp(cases):
     assert statuses["infeasible", 1] == PER_FAMILY
 
 
-def test_statuses_and_points_match_daqp_and_every_answer_meets_kkt(cases):
-    ws = qc.make_workspace(60, 80)
+def test_statuses_and_points_match_daqp_and_every_answer_meets_kkt(cases, answers):
     by_point: Counter = Counter()
     by_cost: Counter = Counter()
     daqp_failed: Counter = Counter()
     wrong_infeasible: Counter = Counter()
-    for family, (H, f, C, lo, hi) in cases:
-        x, lam, status, _ = compiled(H, f, C, lo, hi, ws)
+    for (family, (H, f, C, lo, hi)), (x, lam, status, _) in zip(cases, answers, strict=True):
         xd, _, exitflag, info = daqp.solve(H, f, C, hi, lo)
         daqp_lam = info["lam"]
         if family == "infeasible":
