@@ -16,6 +16,10 @@ empty cache directory), and the per-call overhead of ``tpqp.Solver.solve``
 around the kernel (``validate_hierarchy``, packing into the backend's
 reused buffers, against packing into fresh arrays, ``Solution``).
 
+Each entry is timed warm (10 calls in a row, per call: the steady state
+of a loop) and cold (its first call after the previous entry's, clock
+read included); ratios are taken warm to warm and cold to cold.
+
 Times are per-call CPU time of the thread (``time.thread_time_ns``) by
 default: on a shared machine, wall time inflates long calls (the plain
 reference, preempted mid-call) more than short ones and flatters the
@@ -120,23 +124,38 @@ CLOCK = {"cpu": time.thread_time_ns, "wall": time.perf_counter_ns}
 
 def interleaved(
     calls: dict, repeat: int, clock=time.thread_time_ns, batch: int = 10
-) -> dict[str, list[float]]:
-    """Per-call times [ns]: ``repeat`` rounds, each timing ``batch`` calls of every entry.
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Per-call times [ns], warm and cold: ``repeat`` rounds over every entry.
 
-    Batches amortize the clock read (reading the thread CPU clock costs
-    microseconds on a virtual machine), rounds interleave the entries.
+    In each round an entry is called once alone (its *cold* time: it runs
+    right after the previous entry, whose code and data have evicted its
+    own from the caches), then ``batch`` times in a row (its *warm* time
+    per call: batches amortize the clock read, which costs microseconds on
+    a virtual machine). Rounds interleave the entries.
+
+    The two differ by far more than the clock read: measured at n = 13,
+    the first ``Solver("icat").solve`` after a call of the plain reference
+    costs about 150 us more than the next one (about 50 us of it in the
+    kernel, the rest in the Python and numpy code around it), the plain
+    reference itself about 200 us more. The warm time is the steady state
+    of a loop over stacks (how compiled references such as GRAAL-Lab/tpik
+    are timed); the cold time is what a solve costs amid other work.
     """
-    times: dict[str, list[float]] = {name: [] for name in calls}
+    warm: dict[str, list[float]] = {name: [] for name in calls}
+    cold: dict[str, list[float]] = {name: [] for name in calls}
     for _ in range(5):  # warm-up
         for call in calls.values():
             call()
     for _ in range(repeat):
         for name, call in calls.items():
             start = clock()
+            call()
+            middle = clock()
             for _ in range(batch):
                 call()
-            times[name].append((clock() - start) / batch)
-    return times
+            cold[name].append(middle - start)
+            warm[name].append((clock() - middle) / batch)
+    return warm, cold
 
 
 def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
@@ -172,25 +191,27 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
         ydot=ydot, backend="icat", options=dict(backend.options), ranks=[0] * len(levels)
     )
     gap = np.abs(solvers["icat numba"].solve(levels).ydot - plain_icat(levels)).max()
-    times = interleaved(calls, repeat, CLOCK[clock])
+    times, cold = interleaved(calls, repeat, CLOCK[clock])
     base = float(np.median(times["plain icat (2 SVDs/level)"]))
+    base_cold = float(np.median(cold["plain icat (2 SVDs/level)"]))
     icat_numpy = float(np.median(times["icat numpy"]))
     print(
         f"\nstack: n = {n}, {len(levels)} levels, rows {[lv.m for lv in levels]}; "
-        f"{repeat} interleaved rounds of 10 calls, {clock} time, "
+        f"{repeat} interleaved rounds (1 cold call, then 10 warm calls), {clock} time, "
         f"BLAS threads = {os.environ['OPENBLAS_NUM_THREADS']}"
     )
     print(f"max |icat - plain| = {gap:.2e}")
     print(
-        f"{'call':<28} {'median [us]':>12} {'p95 [us]':>10} {'this / plain':>13} "
-        f"{'this / icat numpy':>18}"
+        f"{'call':<28} {'warm [us]':>10} {'p95 [us]':>9} {'/ plain':>8} {'/ icat numpy':>13}"
+        f" {'cold [us]':>10} {'/ plain cold':>13}"
     )
     for name, values in times.items():
         med = float(np.median(values))
         p95 = float(np.percentile(values, 95))
+        first = float(np.median(cold[name]))
         print(
-            f"{name:<28} {med / 1e3:>12.1f} {p95 / 1e3:>10.1f} {med / base:>13.4f} "
-            f"{med / icat_numpy:>18.4f}"
+            f"{name:<28} {med / 1e3:>10.1f} {p95 / 1e3:>9.1f} {med / base:>8.4f} "
+            f"{med / icat_numpy:>13.4f} {first / 1e3:>10.1f} {first / base_cold:>13.4f}"
         )
 
 

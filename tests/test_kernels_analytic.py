@@ -364,3 +364,26 @@ def test_threads_sharing_a_solver_do_not_share_buffers():
         sys.setswitchinterval(previous)
     assert not wrong
     assert len(solver.backend._buffers) == 2  # one set per thread
+
+
+def test_solver_finite_check_agrees_with_the_entrywise_test():
+    """``Solver.solve``'s quick NaN/inf test of the answer against ``np.isfinite`` entry-wise."""
+    from tpqp.backends.registry import _finite
+
+    rng = np.random.default_rng(3)
+    for size in (0, 1, 2, 6, 64, 65, 200):
+        for kind in range(6):
+            x = rng.standard_normal(size)
+            if size and kind == 1:
+                x[rng.integers(size)] = np.nan
+            elif size and kind == 2:
+                x[rng.integers(size)] = np.inf * rng.choice([-1.0, 1.0])
+            elif kind == 3:  # finite entries whose sum overflows
+                x = np.full(size, 1.5e308)
+            elif size and kind == 4:  # +inf and -inf: the sum is NaN
+                x[0], x[-1] = np.inf, -np.inf
+            elif kind == 5:
+                x = x[::2]  # a strided view
+            with np.errstate(over="ignore", invalid="ignore"):  # all_finite's reduction
+                assert _finite(x) is bool(np.isfinite(x).all()), (size, kind)
+    assert _finite(np.array([1, 2])) and not _finite(np.array([1.0, np.nan], dtype=np.float32))

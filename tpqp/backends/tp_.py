@@ -239,11 +239,11 @@ class AnalyticCascade(Backend):
             The solution with each level's rank; status ``FAILED`` (with the
             reason) when the cascade refuses the rows or LAPACK does not converge.
         """
+        if self.kernel == "numba":
+            return self._solve_compiled(levels, n)  # hard levels too: it sends them on
         for level in levels:
             if level.hard:
                 return self._solve_hard(levels, n)
-        if self.kernel == "numba":
-            return self._solve_compiled(levels, n)
         J, xdot, act, offsets = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
         refused = self._precheck(J, levels)
         if refused is not None:
@@ -262,13 +262,18 @@ class AnalyticCascade(Backend):
         The levels were validated when they were built (``Level``) and by
         :class:`~tpqp.Solver` (one ``n``): nothing is checked again here
         but the kernel's entry limit, which the kernel tests itself
-        (:meth:`_precheck` then only words the refusal).
+        (:meth:`_precheck` then only words the refusal). A hierarchy with a
+        hard level goes to :meth:`_solve_hard`: its key below holds a -1,
+        for which no buffers are ever made, so the test costs nothing on the
+        hot path.
         """
         # per thread: a solver shared between threads never packs two stacks
         # into the same buffers at once
-        key = (get_ident(), n, *[lv.m for lv in levels])
+        key = (get_ident(), n, *[-1 if lv.hard else lv.m for lv in levels])
         buffers = self._buffers.get(key)
         if buffers is None:
+            if -1 in key[2:]:
+                return self._solve_hard(levels, n)
             buffers = self._new_buffers(key)
         np.concatenate([lv.J for lv in levels], out=buffers.J)
         np.concatenate(
