@@ -594,12 +594,13 @@ def _pivoted_fast(M, n, r, shift, S, piv, M11, L):  # pragma: no cover - compile
                 S[q, j], S[q, best] = S[q, best], S[q, j]
         pivot = np.sqrt(pivot)
         S[j, j] = pivot
+        # row j, not column j (equal: S stays symmetric): contiguous inner loops
         for i in range(j + 1, n):
-            S[i, j] /= pivot
+            S[j, i] /= pivot
         for i in range(j + 1, n):
-            c = S[i, j]
+            c = S[j, i]
             for q in range(j + 1, n):
-                S[i, q] -= c * S[q, j]
+                S[i, q] -= c * S[j, q]
     for i in range(r):
         for j in range(r):
             M11[i, j] = M[piv[i], piv[j]]
