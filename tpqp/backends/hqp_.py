@@ -719,64 +719,47 @@ class HierarchicalQP(Backend):
         solver's certificate and the polish are overhead (the active set is the
         solver, all of it is QP time).
         """
-        from ..kernels.cascade import (
-            CASCADE_FAILURES,
-            CASCADE_HARD_VIOLATED,
-            CASCADE_TIME_LIMIT,
-            OUTCOME_SOLVER_FAILED,
-            OUTCOMES,
-            PATH_NAMES,
-            SOLVER_CODES,
-            solver_settings,
-        )
+        from ..kernels import cascade as kc
 
         run = self._compiled_kernel()
         name = str(self.compiled_solver)
         if self._qp_settings is None:
-            self._qp_settings = solver_settings(name, self.profile)
-        count = len(levels)
-        offsets = np.zeros(count + 1, dtype=np.int64)
-        for k, level in enumerate(levels):
-            offsets[k + 1] = offsets[k] + level.m
-        if count:
-            J = np.ascontiguousarray(np.vstack([lv.J for lv in levels]), dtype=float)
-            lo = np.concatenate([lv.lower for lv in levels]).astype(float, copy=False)
-            hi = np.concatenate([lv.upper for lv in levels]).astype(float, copy=False)
-            act = np.concatenate([lv.activation for lv in levels]).astype(float, copy=False)
-        else:
-            J, lo, hi, act = np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0)
-        hard = np.array([lv.hard for lv in levels], dtype=np.bool_)
-        order = np.concatenate([np.flatnonzero(hard), np.flatnonzero(~hard)]).astype(np.int64)
+            self._qp_settings = kc.solver_settings(name, self.profile)
+            self._path_names = {
+                code: text.format(solver=name) for code, text in kc.PATH_NAMES.items()
+            }
+        J, lo, hi, act, offsets, hard, order, order_list = self._packed(levels, n)
         act_tol = max(100 * self.profile.tol, 1e-9)
         held_tol = 100 * self.profile.tol + 1e-9
         y, status, failed, value, ranks, paths, calls, qp_time, polish = run(
             J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
             bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
             float(self.profile.certify_tol), self._deadline - time.perf_counter(),
-            SOLVER_CODES[name], self._qp_settings,
+            kc.SOLVER_CODES[name], self._qp_settings,
         )  # fmt: skip
+        # Python numbers once (tolist), not a numpy scalar per field
         records = [
             {
                 "level": None if row[0] < 0 else int(row[0]),
                 "solver": name,
-                "outcome": OUTCOMES[int(row[1])],
+                "outcome": kc.OUTCOMES[int(row[1])],
                 "iterations": int(row[2]),
                 "active": int(row[3]),
-                "moved": float(row[4]),
+                "moved": row[4],
                 "polish_iterations": int(row[5]),
                 "exitflag": int(row[6]),
             }
-            for row in polish
+            for row in polish.tolist()
         ]
         failed_at = None if failed < 0 else int(failed)
-        if status != 0 and status not in (CASCADE_HARD_VIOLATED, CASCADE_TIME_LIMIT):
+        if status != 0 and status not in (kc.CASCADE_HARD_VIOLATED, kc.CASCADE_TIME_LIMIT):
             # not certified in the compiled cascade: the Python path decides
             solution = self._solve_python(levels, n)
             where = "minimum-norm step" if failed_at is None else f"level {failed_at}"
-            reason = f"{name} {CASCADE_FAILURES[int(status)]}"
+            reason = f"{name} {kc.CASCADE_FAILURES[int(status)]}"
             if value:
-                reason += f" ({OUTCOMES[int(value)]}"
-                if int(value) == OUTCOME_SOLVER_FAILED and records:
+                reason += f" ({kc.OUTCOMES[int(value)]}"
+                if int(value) == kc.OUTCOME_SOLVER_FAILED and records:
                     reason += f", exit flag {records[-1]['exitflag']}"
                 reason += ")"
             solution.extras["kernel_fallback"] = {
@@ -787,21 +770,22 @@ class HierarchicalQP(Backend):
             solution.qp_time += float(qp_time)
             solution.qp_calls += int(calls)
             return solution
+        names = self._path_names
         extras: dict[str, Any] = {
-            "paths": [PATH_NAMES[int(p)].format(solver=name) for p in paths],
-            "order": [int(k) for k in order],
+            "paths": [names[p] for p in paths.tolist()],
+            "order": list(order_list),
             "fallbacks": [],
             "polish": records,
         }
-        rank_list: list[int | None] = [None if r < 0 else int(r) for r in ranks]
-        if status == CASCADE_TIME_LIMIT:  # no rerun can help: the solve's time is spent
+        rank_list: list[int | None] = [None if r < 0 else r for r in ranks.tolist()]
+        if status == kc.CASCADE_TIME_LIMIT:  # no rerun can help: the solve's time is spent
             where = "the minimum-norm step" if failed_at is None else f"level {failed_at}"
             return Solution(
                 ydot=y,
                 backend=self.name,
                 status=Status.TIME_LIMIT,
                 options=dict(self.options),
-                ranks=[None if r < 0 else int(r) for r in ranks],
+                ranks=rank_list,
                 failed_level=failed_at,
                 solver=name,
                 native_status=(
@@ -812,7 +796,7 @@ class HierarchicalQP(Backend):
                 qp_calls=int(calls),
                 extras=extras,
             )
-        if status == CASCADE_HARD_VIOLATED:
+        if status == kc.CASCADE_HARD_VIOLATED:
             return Solution(
                 ydot=y,
                 backend=self.name,
@@ -837,6 +821,37 @@ class HierarchicalQP(Backend):
             qp_calls=int(calls),
             extras=extras,
         )
+
+    def _packed(self, levels: Sequence[Level], n: int) -> tuple[Any, ...]:
+        """The levels packed for :func:`tpqp.kernels.cascade.run_cascade`.
+
+        ``(J, lower, upper, activation, offsets, hard, order, order_list)``: the
+        rows stacked (one ``np.concatenate`` each: the levels' arrays are float64
+        already), the level boundaries, the hard flags and the solve order (hard
+        levels first) as arrays and as a list. The structure part (every level's
+        row count and hardness) is kept from the last solve: a control loop solves
+        the same structure at every step.
+        """
+        key = tuple((lv.m, lv.hard) for lv in levels)
+        cached = getattr(self, "_structure", None)
+        if cached is None or cached[0] != key:
+            count = len(levels)
+            offsets = np.zeros(count + 1, dtype=np.int64)
+            np.cumsum([m for m, _ in key], out=offsets[1:])
+            hard = np.array([h for _, h in key], dtype=np.bool_)
+            order_list = [k for k in range(count) if key[k][1]]
+            order_list += [k for k in range(count) if not key[k][1]]
+            order = np.array(order_list, dtype=np.int64)
+            cached = self._structure = (key, offsets, hard, order, order_list)
+        _, offsets, hard, order, order_list = cached
+        if not levels:
+            empty = np.zeros(0)
+            return np.zeros((0, n)), empty, empty, empty, offsets, hard, order, order_list
+        J = np.concatenate([lv.J for lv in levels])
+        lo = np.concatenate([lv.lower for lv in levels])
+        hi = np.concatenate([lv.upper for lv in levels])
+        act = np.concatenate([lv.activation for lv in levels])
+        return J, lo, hi, act, offsets, hard, order, order_list
 
     def _solve_python(self, levels: Sequence[Level], n: int) -> Solution:
         """The cascade in Python, level by level (the reference of the compiled one).
