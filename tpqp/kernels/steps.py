@@ -102,172 +102,6 @@ def _frobenius(J):
     return big * np.sqrt(s)
 
 
-#: largest row count of a matrix whose SVD :func:`_svd_split` computes by QR and
-#: Jacobi rotations (above it, LAPACK: the rotations cost ``m^2`` per sweep)
-_JACOBI_ROWS = 12
-_EPS = 2.220446049250313e-16
-
-
-@njit(cache=True)
-def _qr_jacobi(A, tol):
-    """The SVD of a small ``A`` (m, r) by Householder QR of ``A^T``, then Jacobi rotations.
-
-    ``A^T = Q [R; 0]`` (``Q`` orthogonal (r, r), ``R`` (k, m) upper
-    trapezoidal, ``k = min(m, r)``), then the small ``B = R^T`` (m, k) is
-    orthogonalized by one-sided Jacobi rotations of its columns (Hestenes),
-    ``B V_b = U S``: ``A = U S (Q_k V_b)^T``, the complement of the right singular
-    vectors is ``Q[:, k:]``. For a level's rows (a few rows, ``r <= n``) this
-    costs a fraction of LAPACK's ``gesdd`` call, whose fixed costs (Fortran
-    copies, workspace queries) dominate at these sizes.
-
-    Returns ``(rank, s, U, Vt, ok)``: the number of singular values above
-    ``tol``, the ``k`` singular values (descending), ``U`` (m, k) (its first
-    ``rank`` columns set), ``Vt`` (r, r) (the first ``rank`` rows the right
-    singular vectors, the others an orthonormal basis of their complement), and
-    whether the split at ``tol`` is well-conditioned: the rotations converged,
-    the smallest kept value is at least ``1e-4`` of the largest and the largest
-    dropped one at most ``tol / 2``. Otherwise the subspace depends on round-off
-    at the level of the difference between two SVD algorithms and the caller
-    takes LAPACK's, the numpy reference's own algorithm.
-    """
-    m, r = A.shape
-    k = min(m, r)
-    X = np.ascontiguousarray(A.T)  # (r, m): Householder reflections of its columns
-    vs = np.zeros((k, r))
-    for c in range(k):
-        norm = 0.0
-        for p in range(c, r):
-            norm += X[p, c] * X[p, c]
-        norm = np.sqrt(norm)
-        if norm == 0.0:
-            continue  # the column is zero below the diagonal: H_c = I
-        alpha = -norm if X[c, c] >= 0.0 else norm
-        v = vs[c]
-        for p in range(c, r):
-            v[p] = X[p, c]
-        v[c] -= alpha
-        vn = 0.0
-        for p in range(c, r):
-            vn += v[p] * v[p]
-        vn = np.sqrt(vn)
-        for p in range(c, r):
-            v[p] /= vn
-        for q in range(c, m):
-            d = 0.0
-            for p in range(c, r):
-                d += v[p] * X[p, q]
-            for p in range(c, r):
-                X[p, q] -= 2.0 * d * v[p]
-    B = np.zeros((m, k))  # R^T
-    for c in range(k):
-        for i in range(c, m):
-            B[i, c] = X[c, i]
-    Vb = np.eye(k)
-    limit = _EPS * m
-    rotated = False
-    for _sweep in range(40):
-        rotated = False
-        for i in range(k - 1):
-            for j in range(i + 1, k):
-                alpha = 0.0
-                beta = 0.0
-                gamma = 0.0
-                for p in range(m):
-                    alpha += B[p, i] * B[p, i]
-                    beta += B[p, j] * B[p, j]
-                    gamma += B[p, i] * B[p, j]
-                if abs(gamma) <= limit * np.sqrt(alpha * beta):
-                    continue
-                rotated = True
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
-                cs = 1.0 / np.sqrt(1.0 + t * t)
-                sn = cs * t
-                for p in range(m):
-                    bi = B[p, i]
-                    bj = B[p, j]
-                    B[p, i] = cs * bi - sn * bj
-                    B[p, j] = sn * bi + cs * bj
-                for p in range(k):
-                    wi = Vb[p, i]
-                    wj = Vb[p, j]
-                    Vb[p, i] = cs * wi - sn * wj
-                    Vb[p, j] = sn * wi + cs * wj
-        if not rotated:
-            break
-    norms = np.zeros(k)
-    for c in range(k):
-        v2 = 0.0
-        for p in range(m):
-            v2 += B[p, c] * B[p, c]
-        norms[c] = np.sqrt(v2)
-    order = np.argsort(-norms)
-    s = np.zeros(k)
-    rank = 0
-    for q in range(k):
-        s[q] = norms[order[q]]
-        if s[q] > tol:
-            rank += 1
-    ok = not rotated
-    if rank > 0 and s[rank - 1] < 1e-4 * s[0]:
-        ok = False
-    if rank < k and s[rank] > 0.5 * tol:
-        ok = False
-    U = np.zeros((m, k))
-    for q in range(rank):
-        c = order[q]
-        for p in range(m):
-            U[p, q] = B[p, c] / s[q]
-    # Q = H_0 ... H_{k-1}, then Vt = [(Q_k V_b)^T; Q[:, k:]^T]
-    Q = np.eye(r)
-    for c in range(k - 1, -1, -1):
-        v = vs[c]
-        for q in range(c, r):
-            d = 0.0
-            for p in range(c, r):
-                d += v[p] * Q[p, q]
-            if d != 0.0:
-                for p in range(c, r):
-                    Q[p, q] -= 2.0 * d * v[p]
-    Vt = np.zeros((r, r))
-    for q in range(k):
-        c = order[q]
-        for p in range(r):
-            acc = 0.0
-            for i in range(k):
-                acc += Q[p, i] * Vb[i, c]
-            Vt[q, p] = acc
-    for q in range(k, r):
-        for p in range(r):
-            Vt[q, p] = Q[p, q]
-    return rank, s, U, Vt, ok
-
-
-@njit(cache=True)
-def _svd_split(A, tol):
-    """``(rank, s, U, Vt)``: the SVD of ``A`` (m, r) split at ``tol``, ``m, r >= 1``.
-
-    ``s`` the ``min(m, r)`` singular values (descending), ``rank`` how many
-    exceed ``tol``, ``U[:, :rank]`` and ``Vt[:rank]`` their singular vectors,
-    ``Vt[rank:]`` an orthonormal basis of the null space of the kept part (the
-    directions that leave the rows unchanged). :func:`_qr_jacobi` for a few
-    rows whose split is well-conditioned, else LAPACK (``np.linalg.svd``, as
-    the numpy reference); the two give the same subspaces (basis aside) to
-    round-off.
-    """
-    m, r = A.shape
-    if m <= _JACOBI_ROWS:
-        rank, s, U, Vt, ok = _qr_jacobi(A, tol)
-        if ok:
-            return rank, s, U, Vt
-    Uf, s, Vtf = np.linalg.svd(A, full_matrices=True)
-    rank = 0
-    for j in range(s.shape[0]):
-        if s[j] > tol:
-            rank += 1
-    return rank, s, np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
-
-
 @njit(cache=True)
 def _held_holds(G, hlo, hhi, nh, y, slack):
     """Every held row holds at ``y`` within ``slack``."""
@@ -443,7 +277,11 @@ def prepare_level(
     U = np.zeros((me, me))
     s = np.zeros(0)
     if me > 0 and r > 0:
-        rank, s, U, Vt = _svd_split(Aw, row_tol)
+        Uf, s, Vtf = np.linalg.svd(Aw, full_matrices=True)
+        U, Vt = np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
+        for j in range(s.shape[0]):
+            if s[j] > row_tol:
+                rank += 1
     # --- closed forms ---------------------------------------------------------------
     path = PATH_QP
     y_new = y
@@ -540,7 +378,11 @@ def fix_level(
                 if violated[i]:
                     Jv[q] = Ji[i]
                     q += 1
-            rv, _s, _u, Vtv = _svd_split(Jv @ Z, row_tol)
+            _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
+            rv = 0
+            for j in range(sv.shape[0]):
+                if sv[j] > row_tol:
+                    rv += 1
             Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
         for i in range(mi):
             if not violated[i]:
