@@ -708,7 +708,9 @@ def icat_cascade(
             Q[p, q] = 0.0
         Q[p, p] = 1.0
     identity = True
-    used = 0  # active rows of the levels so far: a bound on the rank of M
+    # counters start as np.int64: a literal 0 would make numba compile every
+    # callee once more for the constant's type while it infers the loop's
+    used = np.int64(0)  # active rows of the levels so far: a bound on the rank of M
     for k in range(L):
         if k == prefix:
             rho_prefix[:] = rho
@@ -716,7 +718,7 @@ def icat_cascade(
         m = offsets[k + 1] - r0
         # the active rows; rows with activation 0 change nothing
         scale = 0.0  # ||J_k||_F^2, over every row
-        ma = 0
+        ma = np.int64(0)
         for i in range(m):
             Ji = J[r0 + i]
             for q in range(n):
