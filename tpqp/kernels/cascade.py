@@ -46,6 +46,7 @@ from .daqp_c import certify_kkt as _certify_kkt
 from .daqp_c import make_settings as _daqp_settings
 from .daqp_c import make_workspace as _daqp_workspace
 from .daqp_c import solve_dense as _daqp_dense
+from .daqp_c import solve_dense_warm as _daqp_dense_warm
 from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
 from .levelqp_numba import polish_qp
 from .quadprog_c import make_workspace as _quadprog_workspace
@@ -78,6 +79,8 @@ __all__ = [
 
 #: a level QP that its C solver did not answer and the active set solved
 PATH_QP_RETRIED = 6
+#: a level QP whose feasible start is a degenerate vertex, solved by the active set
+PATH_QP_VERTEX = 7
 #: ``{solver}``: the level-QP solver's name (:data:`SOLVER_NAMES`)
 PATH_NAMES = {
     PATH_NONE: "",
@@ -87,6 +90,7 @@ PATH_NAMES = {
     PATH_NO_FREEDOM: "no freedom",
     PATH_QP: "qp:{solver}",
     PATH_QP_RETRIED: "qp:{solver}->active-set",
+    PATH_QP_VERTEX: "qp:active-set (degenerate vertex start)",
 }
 
 #: status codes of :func:`run_cascade`
@@ -230,19 +234,117 @@ def _on_bounds(C, lo, hi, x):
 
 
 @njit(cache=True)
+def _working_guess(C, lo, hi, x, tol, start):
+    """Guess a working set at ``x``: the rows within ``tol`` of a bound, independent ones.
+
+    Row ``i`` is tight when ``|C_i x - b| <= tol (1 + |b|)`` for a finite
+    bound ``b`` of an inequality row (equality rows are active anyway). The
+    tight rows are taken in row order and kept while they are linearly
+    independent of the equality rows and of the rows kept before them
+    (modified Gram-Schmidt: a row whose part outside their span is below
+    ``1e-9`` of its norm is dependent), so DAQP takes the whole guess (it
+    stops at the first dependent flagged row, see
+    :func:`tpqp.kernels.daqp_c.solve_dense_warm`).
+
+    Writes ``start[:m]`` (``1`` upper, ``-1`` lower, ``0`` not started) and
+    returns ``(tight, rank)``: the number of tight rows (equality rows
+    included) and the rank of the tight rows.
+    """
+    m, n = C.shape
+    basis = np.zeros((min(m, n), n))
+    rank = 0
+    tight = 0
+    v = np.zeros(n)
+    for sweep in range(2):  # the equality rows first, then the tight inequality rows
+        for i in range(m):
+            side = 0
+            if lo[i] == hi[i]:
+                if sweep == 0:
+                    side = 2
+            elif sweep == 1:
+                cx = 0.0
+                for j in range(n):
+                    cx += C[i, j] * x[j]
+                if hi[i] < np.inf and hi[i] - cx <= tol * (1.0 + abs(hi[i])):
+                    side = 1
+                elif lo[i] > -np.inf and cx - lo[i] <= tol * (1.0 + abs(lo[i])):
+                    side = -1
+            if sweep == 1 or lo[i] == hi[i]:
+                start[i] = 0
+            if side == 0:
+                continue
+            tight += 1
+            if rank == n:
+                continue
+            norm = 0.0
+            for j in range(n):
+                v[j] = C[i, j]
+                norm += v[j] * v[j]
+            norm = np.sqrt(norm)
+            for q in range(rank):
+                d = 0.0
+                for j in range(n):
+                    d += basis[q, j] * v[j]
+                for j in range(n):
+                    v[j] -= d * basis[q, j]
+            rest = 0.0
+            for j in range(n):
+                rest += v[j] * v[j]
+            rest = np.sqrt(rest)
+            if norm == 0.0 or rest <= 1e-9 * norm:
+                continue
+            for j in range(n):
+                basis[rank, j] = v[j] / rest
+            rank += 1
+            if side != 2:
+                start[i] = side
+    return tight, rank
+
+
+@njit(cache=True)
+def _answer_guess(lam, start):
+    """The working set of a DAQP answer as a guess: the sign of each multiplier.
+
+    DAQP's ``lam`` is non-zero on its final working set (independent rows),
+    positive at an upper bound, negative at a lower one.
+    """
+    for i in range(lam.shape[0]):
+        start[i] = 1 if lam[i] > 0.0 else (-1 if lam[i] < 0.0 else 0)
+
+
+@njit(cache=True)
 def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     """One call of a C solver, then its certificate or the polish.
+
+    ``work[2]`` is the warm start ``(start, rows)``: DAQP starts its working
+    set from ``start[:m]`` (:func:`tpqp.kernels.daqp_c.solve_dense_warm`)
+    when ``rows[0]`` is this QP's row count ``m``, else cold. After an
+    accepted answer the guess becomes that answer's working set (DAQP's
+    multipliers, or the rows at their bounds at a polished point), so the
+    next call on the same rows, a proximal round, starts from the answer it
+    rounds; after a rejected one it is cleared. A warm start changes the
+    iterations, not what is accepted: the KKT certificate and
+    :func:`_on_bounds` decide as on a cold start.
 
     Returns ``(x, outcome, solver_iterations, polish_iterations, active,
     exitflag, seconds)``; ``seconds`` is the time inside the C call only.
     """
     problem, result, xbuf, lbuf, sense = work[0]
     fwork, iwork, qx, qlam = work[1]
+    start, rows = work[2]
+    m = C.shape[0]
+    warm = rows[0] == m and m > 0
+    rows[0] = -1  # cleared unless an answer is accepted below
     t0 = _now()
     if solver == SOLVER_DAQP:
-        xv, lam, exitflag, iters = _daqp_dense(
-            H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense
-        )
+        if warm:
+            xv, lam, exitflag, iters = _daqp_dense_warm(
+                H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense, start
+            )
+        else:
+            xv, lam, exitflag, iters = _daqp_dense(
+                H, f, C, lo, hi, settings, problem, result, xbuf, lbuf, sense
+            )
         solved = exitflag == 1 or exitflag == 2
     else:  # no margin: quadprog's "no solution" on dependent tight rows is retried below
         xv, lam, exitflag, iters = _quadprog_dense(H, f, C, lo, hi, fwork, iwork, qx, qlam, 0.0)
@@ -259,12 +361,18 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
         for i in range(lam.shape[0]):
             if lam[i] != 0.0:
                 active += 1
+        if solver == SOLVER_DAQP:
+            _answer_guess(lam, start)
+            rows[0] = m
         return x, OUTCOME_CERTIFIED, iters, 0, active, exitflag, seconds
     rounds = 8  # then the primal active set from x0 finishes, as the Python path's polish
     limit = 20 * (C.shape[0] + H.shape[0]) + 20
     xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, limit)
     if code != POLISH_OK and code != POLISH_ACTIVE_SET:
         return x0, code, iters, used, active, exitflag, seconds
+    if solver == SOLVER_DAQP:
+        _working_guess(C, lo, hi, xp, act_tol, start)
+        rows[0] = m
     return xp, code, iters, used, active, exitflag, seconds
 
 
@@ -390,7 +498,14 @@ def run_cascade(
     paths = np.zeros(L, dtype=np.int64)
     polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
     # the C solvers' buffers, for the largest level QP: r + m_I variables, held + m_I rows
-    work = (_daqp_workspace(n + M, 2 * M + 1), _quadprog_workspace(n + M, 2 * M + 1))
+    # and DAQP's warm start (see _external_answer): a guess per row, and the row
+    # count it is for (-1: none)
+    work = (
+        _daqp_workspace(n + M, 2 * M + 1),
+        _quadprog_workspace(n + M, 2 * M + 1),
+        (np.zeros(2 * M + 1, dtype=np.int64), np.full(1, -1, dtype=np.int64)),
+    )
+    guess, guess_rows = work[2]
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
@@ -414,9 +529,22 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, k, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
+            # the warm start: the rows at a bound at the feasible start (the held
+            # rows the level above left at their bounds, this level's rows at the
+            # bound their slack starts on); on a degenerate vertex (more of them
+            # than variables, spanning all of them: the level above pinned what is
+            # left) a dual method goes astray (DAQP calls such QPs infeasible) and
+            # the primal active set from that vertex decides in a few iterations
+            tight, guess_rank = _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
+            guess_rows[0] = C.shape[0]
+            level_solver = solver
+            if solver != SOLVER_ACTIVE_SET and guess_rank == nx and tight > nx:
+                level_solver = SOLVER_ACTIVE_SET
+                paths[k] = PATH_QP_VERTEX
             x, code, used, polished, active, exitflag, seconds, retried, calls = _solve_qp(
-                solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r, settings, work
-            )
+                level_solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r,
+                settings, work,
+            )  # fmt: skip
             if retried:
                 paths[k] = PATH_QP_RETRIED
             qp_time += seconds
@@ -460,6 +588,8 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
+            _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
+            guess_rows[0] = C.shape[0]
             x, code, used, polished, active, exitflag, seconds, _retried, calls = _solve_qp(
                 solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings, work
             )

@@ -87,6 +87,8 @@ __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_UNAVAILABLE",
     "REASON",
+    "SENSE_ACTIVE_LOWER",
+    "SENSE_ACTIVE_UPPER",
     "SENSE_EQUALITY",
     "VERIFIED_VERSIONS",
     "certify_kkt",
@@ -95,6 +97,7 @@ __all__ = [
     "profile_settings",
     "set_time_limit",
     "solve_dense",
+    "solve_dense_warm",
 ]
 
 #: daqp versions whose struct layout this module was written against
@@ -128,6 +131,10 @@ DAQP_EXITS = {
 
 #: ``sense`` of an equality row (DAQP_ACTIVE + DAQP_IMMUTABLE, constants.h)
 SENSE_EQUALITY = 5
+#: ``sense`` of a row that starts active at its upper bound (DAQP_ACTIVE)
+SENSE_ACTIVE_UPPER = 1
+#: ``sense`` of a row that starts active at its lower bound (DAQP_ACTIVE + DAQP_LOWER)
+SENSE_ACTIVE_LOWER = 3
 
 # struct sizes in bytes (see the module docstring)
 _PROBLEM_BYTES = 80
@@ -365,6 +372,9 @@ def _call(problem, result, settings):  # pragma: no cover - compiled
 def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
     """Solve ``min 1/2 x'Hx + f'x, lo <= Cx <= hi`` with one ``daqp_quadprog`` call.
 
+    DAQP starts from the equality rows alone (a cold start);
+    :func:`solve_dense_warm` starts it from a working set.
+
     Args:
         H: Hessian, shape (n, n), C-contiguous float64 (positive definite, or
             semidefinite with ``eps_prox > 0`` in ``settings``).
@@ -388,10 +398,54 @@ def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
         ``exitflag > 0``), DAQP's exit flag (:data:`DAQP_EXITS`) and its
         iteration count.
     """
+    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, sense, False)
+
+
+@njit(cache=True)
+def solve_dense_warm(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start):
+    """:func:`solve_dense` with DAQP's working set started from ``start``.
+
+    DAQP (``daqp_activate_constraints``, csrc/src/auxiliary.c of 0.11.0) builds
+    its first working set from the rows whose ``sense`` has the ACTIVE bit
+    (1; with the LOWER bit, 2, at the lower bound): the equality rows first,
+    then the flagged inequality rows in row order until the first one that is
+    linearly dependent on those before it, which is dropped with every
+    flagged row after it. So a guess of independent rows is taken whole, and
+    a wrong guess costs iterations, never the answer (DAQP's own iterations
+    and the caller's certificate decide what is optimal).
+
+    Args:
+        H: Hessian, as :func:`solve_dense`.
+        f: gradient, as :func:`solve_dense`.
+        C: constraint rows, as :func:`solve_dense`.
+        lo: lower bounds, as :func:`solve_dense`.
+        hi: upper bounds, as :func:`solve_dense`.
+        settings: the ``DAQPSettings`` buffer, as :func:`solve_dense`.
+        problem: the ``DAQPProblem`` buffer, as :func:`solve_dense`.
+        result: the ``DAQPResult`` buffer, as :func:`solve_dense`.
+        x: primal output buffer, as :func:`solve_dense`.
+        lam: dual output buffer, as :func:`solve_dense`.
+        sense: int32 buffer of the rows' ``sense``, as :func:`solve_dense`.
+        start: the guess, an integer array of length at least ``m``: ``1``
+            starts row ``i`` active at its upper bound, ``-1`` at its lower
+            bound, ``0`` inactive (an equality row is active whatever it says;
+            a side that is infinite is not started).
+
+    Returns:
+        As :func:`solve_dense`.
+    """
+    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start, True)
+
+
+@njit(cache=True)
+def _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start, warm):
+    """The body of :func:`solve_dense` and :func:`solve_dense_warm`."""
     n = H.shape[0]
     m = C.shape[0]
     xs = x[:n]
     ls = lam[:m]
+    if warm and start.shape[0] < m:
+        return xs, ls, EXIT_BAD_INPUT, 0
     if not (
         _typed(H, f, C, lo, hi, settings, x, lam) and _typed_int(problem, result, sense)
     ):  # decided at compile time: DAQP reads float64, int32 and int64 as laid out
@@ -420,7 +474,14 @@ def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
     if not contiguous:
         return xs, ls, EXIT_BAD_INPUT, 0
     for i in range(m):
-        sense[i] = SENSE_EQUALITY if lo[i] == hi[i] else 0
+        if lo[i] == hi[i]:
+            sense[i] = SENSE_EQUALITY
+        elif warm and start[i] > 0 and hi[i] < np.inf:
+            sense[i] = SENSE_ACTIVE_UPPER
+        elif warm and start[i] < 0 and lo[i] > -np.inf:
+            sense[i] = SENSE_ACTIVE_LOWER
+        else:
+            sense[i] = 0
         ls[i] = 0.0
     ints = problem.view(np.int32)
     ints[0] = n
