@@ -40,7 +40,24 @@ one stack (the QP time of one cascade solve).
    ``hqp-quadprog`` calls it (split rows, call, result object);
 5. ``daqp_c (compiled)``: method 1 of the daqp section on the same QPs.
 
-Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N] [--quadprog]
+``--warm``: DAQP's warm start (``sense`` flags,
+:func:`tpqp.kernels.daqp_c.solve_dense_warm`) on the same level QPs, with the
+settings the compiled cascade gives DAQP (``tpqp.kernels.cascade.solver_settings``):
+
+1. ``cold``: :func:`solve_dense` (DAQP starts from the equality rows);
+2. ``warm: feasible start``: started from the rows at a bound at the level
+   QP's feasible start (``z = 0``, each slack at the row's current
+   violation), the independent ones (the cascade's guess for a level's first call);
+3. ``warm: answer's set``: started from the cold answer's working set on
+   ``f`` shifted as a proximal round shifts it (the cascade's guess for a round).
+
+Per method: the median time per QP, DAQP's mean iterations per call, and
+how many calls DAQP answered (exit flag 1) and its multipliers certify. A
+level QP whose feasible start is a degenerate vertex (more rows at a bound
+than variables, spanning all of them) is counted apart: the cascade gives it
+to the primal active set.
+
+Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N] [--quadprog | --warm]
 """
 
 from __future__ import annotations
@@ -66,6 +83,7 @@ from tpqp.kernels.daqp_c import (  # noqa: E402
     make_settings,
     make_workspace,
     solve_dense,
+    solve_dense_warm,
 )
 from tpqp.problems import DriftingStack, stack_of_tasks  # noqa: E402
 from tpqp.qp import daqp_ as daqp_adapter  # noqa: E402
@@ -188,6 +206,114 @@ def timing(stacks: int, repeat: int, calls: int) -> None:
             t = float(np.median(per_qp[i]))
             s = float(np.median(per_solve[i]))
             print(f"  {label:<24} {t * 1e6:>10.2f} {t / ref:>11.2f} {s * 1e6:>13.1f}")
+
+
+def feasible_start(
+    H: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """The level QP's feasible start ``z = 0``, each slack at its row's violation, and ``r``.
+
+    The slack columns are the last ones, each with a single entry ``-1`` (in
+    its level row); at ``z = 0`` that row reads ``-w``, so ``w`` starts at
+    ``-clip(0, lo, hi)``. ``r`` is the number of ``z`` columns.
+    """
+    n = H.shape[0]
+    x0 = np.zeros(n)
+    r = n
+    for j in range(n - 1, -1, -1):
+        col = C[:, j]
+        rows = np.flatnonzero(col)
+        if rows.size != 1 or col[rows[0]] != -1.0:
+            break
+        i = rows[0]
+        x0[j] = -min(max(0.0, lo[i]), hi[i])
+        r = j
+    return x0, r
+
+
+@njit(cache=True)
+def _loop_warm(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start, calls, warm):
+    flag = 0
+    iters = 0
+    for _ in range(calls):
+        if warm:
+            _xs, _ls, flag, iters = solve_dense_warm(
+                H, f, C, lo, hi, settings, problem, result, x, lam, sense, start
+            )
+        else:
+            _xs, _ls, flag, iters = solve_dense(
+                H, f, C, lo, hi, settings, problem, result, x, lam, sense
+            )
+    return flag, iters
+
+
+def timing_warm(stacks: int, repeat: int, calls: int) -> None:
+    from tpqp.kernels.cascade import _working_guess, solver_settings
+    from tpqp.profiles import get_profile
+
+    rng = np.random.default_rng(0)
+    settings = solver_settings("daqp", get_profile("default"))
+    regularization = float(tpqp.Solver("hqp-daqp").backend.regularization)
+    work = make_workspace(128, 128)
+    problems = {
+        "41-row hierarchy (n=13)": [DriftingStack(s).levels(0) for s in range(stacks)],
+        "stack of tasks (n=30)": [stack_of_tasks(s) for s in range(stacks)],
+    }
+    labels = ["cold", "warm: feasible start", "warm: answer's set"]
+    for title, cases in problems.items():
+        times: list[list[float]] = [[] for _ in labels]
+        iters: list[list[int]] = [[] for _ in labels]
+        answered = [0 for _ in labels]
+        total = 0
+        vertices = 0
+        for levels in cases:
+            for H, f, C, lo, hi in record(levels):
+                m = C.shape[0]
+                x0, r = feasible_start(H, C, lo, hi)
+                guess = np.zeros(max(m, 1), dtype=np.int64)
+                tight, rank = _working_guess(C, lo, hi, x0, 1e-9, guess)
+                if rank == H.shape[0] and tight > H.shape[0]:
+                    vertices += 1
+                    continue
+                total += 1
+                xs, ls, flag, _ = solve_dense(H, f, C, lo, hi, settings, *work)
+                answer = np.sign(ls).astype(np.int64)
+                shifted = f.copy()
+                shifted[:r] -= regularization * xs[:r]  # a proximal round's shift
+                runs = [
+                    (f, guess, False),
+                    (f, guess, True),
+                    (shifted, answer, True),
+                ]
+                for i, (g, start, warm) in enumerate(runs):
+                    xs, ls, flag, it = (
+                        solve_dense_warm(H, g, C, lo, hi, settings, *work, start)
+                        if warm
+                        else solve_dense(H, g, C, lo, hi, settings, *work)
+                    )
+                    iters[i].append(it)
+                    answered[i] += flag == 1 and bool(certify_kkt(H, g, C, lo, hi, xs, ls)[0])
+                    _loop_warm(H, g, C, lo, hi, settings, *work, start, 1, warm)
+                for _ in range(repeat):
+                    for i in rng.permutation(len(runs)):
+                        g, start, warm = runs[i]
+                        t0 = time.process_time()
+                        _loop_warm(H, g, C, lo, hi, settings, *work, start, calls, warm)
+                        times[i].append((time.process_time() - t0) / calls)
+        print(
+            f"\n{title}: {len(cases)} stacks, {total} level QPs (and {vertices} with a "
+            f"degenerate vertex start, left out), {repeat} repetitions x {calls} calls, "
+            "CPU-time medians"
+        )
+        head = f"  {'method':<24} {'per QP[us]':>10} {'/cold':>6} {'iterations':>10}"
+        print(f"{head} {'answered':>9}")
+        ref = float(np.median(times[0]))
+        for i, label in enumerate(labels):
+            t = float(np.median(times[i]))
+            print(
+                f"  {label:<24} {t * 1e6:>10.2f} {t / ref:>6.2f} "
+                f"{np.mean(iters[i]):>10.1f} {answered[i]:>5}/{total}"
+            )
 
 
 def record_quadprog(levels: list[tpqp.Level]) -> list[QP]:
@@ -332,7 +458,15 @@ def main() -> None:
     parser.add_argument(
         "--quadprog", action="store_true", help="quadprog_c against quadprog.solve_qp instead"
     )
+    parser.add_argument(
+        "--warm", action="store_true", help="DAQP warm started against cold instead"
+    )
     args = parser.parse_args()
+    if args.warm:
+        if not AVAILABLE:
+            raise SystemExit(f"DAQP's C API is not available: {REASON}")
+        timing_warm(args.stacks, args.repeat, args.calls)
+        return
     if args.quadprog:
         timing_quadprog(args.stacks, args.repeat, args.calls)
         return

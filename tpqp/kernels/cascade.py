@@ -237,8 +237,9 @@ def _on_bounds(C, lo, hi, x):
 def _working_guess(C, lo, hi, x, tol, start):
     """Guess a working set at ``x``: the rows within ``tol`` of a bound, independent ones.
 
-    Row ``i`` is tight when ``|C_i x - b| <= tol (1 + |b|)`` for a finite
-    bound ``b`` of an inequality row (equality rows are active anyway). The
+    Row ``i`` is tight when it is within ``tol (1 + |b|)`` of a finite bound
+    ``b`` of an inequality row or past it (at a feasible start: at the bound;
+    equality rows are active anyway). The
     tight rows are taken in row order and kept while they are linearly
     independent of the equality rows and of the rows kept before them
     (modified Gram-Schmidt: a row whose part outside their span is below
