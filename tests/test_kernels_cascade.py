@@ -132,7 +132,8 @@ def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(se
     a = compiled.solve(levels)
     assert a.ok and "kernel_fallback" not in a.extras
     solver = COMPILED[name]
-    accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form")
+    accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form",
+                "qp:active-set (degenerate vertex start)")  # fmt: skip
     assert all(path in accepted for path in a.extras["paths"]), a.extras["paths"]
     b = tpqp.solve(levels, "hqp-quadprog", kernel="numpy", on_failure="return")
     if b.ok:
@@ -348,4 +349,7 @@ def test_compiled_qp_calls_count_every_solver_call():
         levels = sum(r["level"] is not None for r in records)
         finishes = len(records) - levels
         assert levels > 0
-        assert 2 * levels + finishes <= solution.qp_calls <= 4 * levels + 2 * finishes
+        # a level whose start is a degenerate vertex: one call of the active set
+        v = solution.extras["paths"].count("qp:active-set (degenerate vertex start)")
+        low, high = 2 * (levels - v) + v + finishes, 4 * (levels - v) + v + 2 * finishes
+        assert low <= solution.qp_calls <= high

@@ -507,6 +507,7 @@ def run_cascade(
         (np.zeros(2 * M + 1, dtype=np.int64), np.full(1, -1, dtype=np.int64)),
     )
     guess, guess_rows = work[2]
+    pin = np.zeros(M + 1, dtype=np.int64)  # the held rows' guess, for the vertex test
     npolish = 0
     qp_calls = 0
     qp_time = 0.0
@@ -516,7 +517,7 @@ def run_cascade(
         # rows, scaling, the equality SVD, the closed forms and the level QP
         # (tpqp/kernels/steps.py, the steps the Python cascade calls too)
         (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo_q, hi_q, x0,
-         _nc) = prepare_level(
+         nc) = prepare_level(
             J[start:stop], lo_all[start:stop], hi_all[start:stop], act_all[start:stop],
             hard[k], rtol, weighted, regularization, y, Z, G, hlo, hhi, nh,
         )  # fmt: skip
@@ -532,16 +533,25 @@ def run_cascade(
                         polish[:npolish])  # fmt: skip
             # the warm start: the rows at a bound at the feasible start (the held
             # rows the level above left at their bounds, this level's rows at the
-            # bound their slack starts on); on a degenerate vertex (more of them
-            # than variables, spanning all of them: the level above pinned what is
-            # left) a dual method goes astray (DAQP calls such QPs infeasible) and
-            # the primal active set from that vertex decides in a few iterations
+            # bound their slack starts on). On a degenerate vertex (more of them
+            # than variables, spanning all of them; or so for the held rows alone
+            # in z: the levels above pinned what is left) a dual method goes
+            # astray (DAQP calls such QPs infeasible) and the primal active set
+            # from that vertex decides in a few iterations
             tight, guess_rank = _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
             guess_rows[0] = C.shape[0]
             level_solver = solver
-            if solver != SOLVER_ACTIVE_SET and guess_rank == nx and tight > nx:
-                level_solver = SOLVER_ACTIVE_SET
-                paths[k] = PATH_QP_VERTEX
+            if solver != SOLVER_ACTIVE_SET:
+                vertex = guess_rank == nx and tight > nx
+                if not vertex and nc > r > 0:
+                    held_tight, held_rank = _working_guess(
+                        np.ascontiguousarray(C[:nc, :r]), lo_q[:nc], hi_q[:nc], x0[:r],
+                        act_tol, pin,
+                    )  # fmt: skip
+                    vertex = held_rank == r and held_tight > r
+                if vertex:
+                    level_solver = SOLVER_ACTIVE_SET
+                    paths[k] = PATH_QP_VERTEX
             x, code, used, polished, active, exitflag, seconds, retried, calls = _solve_qp(
                 level_solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r,
                 settings, work,
