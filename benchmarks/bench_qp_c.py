@@ -54,8 +54,8 @@ settings the compiled cascade gives DAQP (``tpqp.kernels.cascade.solver_settings
 Per method: the median time per QP, DAQP's mean iterations per call, and
 how many calls DAQP answered (exit flag 1) and its multipliers certify. A
 level QP whose feasible start is a degenerate vertex (more rows at a bound
-than variables, spanning all of them) is counted apart: the cascade gives it
-to the primal active set.
+than variables, spanning all of them; or so for the held rows alone in
+``z``) is counted apart: the cascade gives it to the primal active set.
 
 Usage: python benchmarks/bench_qp_c.py [--stacks K] [--repeat R] [--calls N] [--quadprog | --warm]
 """
@@ -272,7 +272,16 @@ def timing_warm(stacks: int, repeat: int, calls: int) -> None:
                 x0, r = feasible_start(H, C, lo, hi)
                 guess = np.zeros(max(m, 1), dtype=np.int64)
                 tight, rank = _working_guess(C, lo, hi, x0, 1e-9, guess)
-                if rank == H.shape[0] and tight > H.shape[0]:
+                # the cascade's test: a degenerate vertex of all rows, or of the held
+                # rows (no slack column) alone in z
+                held = ~(C[:, r:] != 0).any(axis=1)
+                pin = np.zeros(max(m, 1), dtype=np.int64)
+                Ch = np.ascontiguousarray(C[held][:, :r])
+                held_tight, held_rank = _working_guess(
+                    Ch, lo[held].copy(), hi[held].copy(), np.zeros(r), 1e-9, pin
+                )
+                held_vertex = 0 < r < held.sum() and held_rank == r and held_tight > r
+                if (rank == H.shape[0] and tight > H.shape[0]) or held_vertex:
                     vertices += 1
                     continue
                 total += 1
