@@ -60,7 +60,7 @@ import numpy as np
 
 from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError
-from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP
+from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP, unbias_level
 from ..level import Level
 from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
@@ -507,11 +507,14 @@ class HierarchicalQP(Backend):
             ``daqp`` and ``quadprog`` with ``native=True`` (``hqp-daqp``,
             ``hqp-quadprog``: the solver's C routine called from compiled
             code, its answer certified by its own multipliers or else
-            polished, the Tikhonov bias removed by proximal rounds of the same
-            solver; a call that returns no answer is retried by the compiled
-            active set, path ``qp:<solver>->active-set``). ``qp_time`` then
-            counts the time inside the QP solver calls only (the certificate
-            and the polish are overhead). A level the kernel cannot certify
+            polished, the Tikhonov bias removed by proximal rounds solved on
+            the answer's working set with one factorization, a round whose
+            working set changes solved by the same solver; a call that returns
+            no answer is retried by the compiled active set, path
+            ``qp:<solver>->active-set``). ``qp_time`` then counts the time
+            inside the QP solves only (the solver calls and the rounds; the
+            certificate and the polish are overhead), ``qp_calls`` each of
+            them (each round is a QP). A level the kernel cannot certify
             reruns the solve on this Python path with the QP solver and
             fallback (``extras["kernel_fallback"]`` says why); a C library its
             binding did not verify keeps every solve on the Python path.
@@ -715,9 +718,10 @@ class HierarchicalQP(Backend):
         Per QP, ``extras["polish"]`` records the solver, its outcome (a C
         solver's answer ``certified`` by its own multipliers, else polished, else
         rejected), the solver's and the polish's iterations and the solver's exit
-        flag. ``qp_time`` is the time inside the QP solver calls only: a C
-        solver's certificate and the polish are overhead (the active set is the
-        solver, all of it is QP time).
+        flag. ``qp_time`` is the time inside the QP solves only (the solver
+        calls and the de-bias rounds, each a QP): a C solver's certificate and
+        the polish are overhead (the active set is the solver, all of it is QP
+        time).
         """
         from ..kernels.cascade import (
             CASCADE_FAILURES,
@@ -1109,7 +1113,7 @@ class HierarchicalQP(Backend):
         iterations = 20 * (qp.C.shape[0] + H.shape[0]) + 20
         if self.kernel == "numba":  # the polish and its de-bias rounds in one compiled call
             eps = self.regularization if k is not None else 0.0
-            xp, code, used, active = self._kernel_steps().polish_level(
+            xp, code, used, active, _rounds = self._kernel_steps().polish_level(
                 H, f, C, lo, hi, x, x0, float(act_tol), rounds, iterations, float(eps), qp.r
             )
         else:
@@ -1118,7 +1122,7 @@ class HierarchicalQP(Backend):
                 H, f, C, lo, hi, x, x0, float(act_tol), rounds, iterations
             )
             if int(code) in POLISH_EXACT and k is not None and self.regularization > 0.0:
-                xp, refined = self._unbiased(polish, H, f, C, lo, hi, xp, x0, float(act_tol), qp)
+                xp, refined = self._unbiased(H, f, C, lo, hi, xp, x0, float(act_tol), qp)
                 used += refined
         outcome = POLISH_CODES[int(code)]
         state.polish.append(
@@ -1136,37 +1140,23 @@ class HierarchicalQP(Backend):
         return xp, outcome
 
     def _unbiased(
-        self, polish: Any, H: np.ndarray, f: np.ndarray, C: np.ndarray, lo: np.ndarray,
-        hi: np.ndarray, x: np.ndarray, x0: np.ndarray, act_tol: float, qp: LevelQP,
+        self, H: np.ndarray, f: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+        x: np.ndarray, x0: np.ndarray, act_tol: float, qp: LevelQP,
     ) -> tuple[np.ndarray, int]:  # fmt: skip
         """Remove the Tikhonov bias of ``epsilon ||z||^2`` from a polished level answer.
 
-        The level QP carries ``epsilon ||z||^2`` only to be strictly convex; its
-        minimizer is biased by about ``epsilon ||z|| / sigma^2`` along a level's
-        small singular values ``sigma`` (1e-7 for ``sigma`` = 0.03), enough to
-        call a satisfied row violated and fix the wrong face for every lower
-        level. Proximal rounds with the same weight,
-        ``x_{j+1} = argmin 1/2 x^T H_0 x + f^T x + epsilon/2 ||z - z_j||^2``
-        (the polish with ``f - epsilon [z_j; 0]``), shrink that bias by
-        ``epsilon / (sigma^2 + epsilon)`` each, to the unregularized level
-        optimum on the same active set. A round the polish cannot certify is not
-        taken. Returns the point and the polish iterations spent.
+        Up to three proximal rounds ``f - epsilon [z_j; 0]``, solved on the
+        working set of the polished point with one factorization, a round that
+        fails its certificate there polished in full (numpy
+        :func:`tpqp.kernels.levelqp.unbias_level`, the reference of the
+        compiled polish's rounds). The rounds are part of the polish: on this
+        path neither ``qp_calls`` nor ``qp_time`` counts them. Returns the
+        point and the polish iterations spent.
         """
-        r = qp.Z.shape[1]
-        eps = self.regularization
-        used = 0
-        for _ in range(3):
-            shifted = f.copy()
-            shifted[:r] -= eps * x[:r]
-            xr, code, iters, _ = polish(H, shifted, C, lo, hi, x, x0, act_tol, 8, 20 * H.shape[0])
-            used += int(iters)
-            if int(code) not in POLISH_EXACT:
-                break
-            step = float(np.abs(xr - x).max(initial=0.0))
-            x = xr
-            if step <= 1e-14 * (1.0 + float(np.abs(x).max(initial=0.0))):
-                break
-        return x, used
+        xr, used, _calls, _active = unbias_level(
+            H, f, C, lo, hi, x, x0, act_tol, self.regularization, qp.r
+        )
+        return xr, int(used)
 
     def _polish_function(self) -> Any:
         polish_qp: Any  # a numba dispatcher or its numpy reference

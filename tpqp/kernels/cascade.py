@@ -47,7 +47,7 @@ from .daqp_c import make_settings as _daqp_settings
 from .daqp_c import make_workspace as _daqp_workspace
 from .daqp_c import solve_dense as _daqp_dense
 from .levelqp import POLISH_ACTIVE_SET, POLISH_CODES, POLISH_OK
-from .levelqp_numba import polish_qp
+from .levelqp_numba import polish_qp, working_set_rounds
 from .quadprog_c import make_workspace as _quadprog_workspace
 from .quadprog_c import solve_dense as _quadprog_dense
 from .steps import (
@@ -189,18 +189,21 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
     once: rounds of phase 1 from the working set at ``x0`` cost 10-20 % more
     on the benchmark stacks), then, on a level QP (``unbias``), up to three
     proximal rounds ``f - epsilon [z_j; 0]`` that remove the Tikhonov bias, as
-    the Python path's polish does; a round that cannot be certified is not
-    taken (:func:`tpqp.kernels.steps.polish_level`, the Python cascade's
-    polish, from ``x0`` with no polish rounds). Returns ``(x, outcome,
-    iterations, active, seconds)``: the whole call is the QP solver's time.
+    the Python path's polish does (:func:`tpqp.kernels.steps.polish_level`,
+    the Python cascade's polish, from ``x0`` with no polish rounds: the rounds
+    solved on the answer's working set with one factorization, a round that
+    fails its certificate there polished in full, a round that cannot be
+    certified not taken). Returns ``(x, outcome, iterations, active, seconds,
+    calls)``: the whole call is the QP solver's time, and each round is a QP
+    solver call (``calls`` counts the level QP and its rounds).
     """
     t0 = _now()
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
     epsilon = regularization if unbias else 0.0  # no rounds on the minimum-norm step
-    x, code, used, active = polish_level(
+    x, code, used, active, rounds = polish_level(
         H, f, C, lo, hi, x0, x0, act_tol, 0, iterations, epsilon, r
     )
-    return x, code, used, active, _now() - t0
+    return x, code, used, active, _now() - t0, 1 + rounds
 
 
 @njit(cache=True)
@@ -275,17 +278,18 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
     ``SOLVER_ACTIVE_SET``: :func:`_active_set_qp`. A C solver (DAQP, quadprog):
     its answer is accepted when its own multipliers pass the KKT certificate,
     otherwise polished from it (``polish_qp``), otherwise rejected; on a level
-    QP (``unbias``) up to three proximal rounds ``f - epsilon [z_j; 0]``, each
-    solved by the same solver and certified (or polished) the same way, remove
-    the Tikhonov bias as the Python path's ``_unbiased`` does (a round that
-    cannot be certified is not taken). The rounds by the solver, not by the
-    polish as ``_unbiased`` does: on the benchmark stacks they cost 0.65-0.8x
-    as much (the polish's QR and working-set checks against one cold
-    solver call) and end within 4e-10 of the numpy reference's point. A C
-    solver that returns no answer
-    (dual active sets call some feasible, degenerate level QPs infeasible:
-    ``x0`` is feasible by construction) is retried by the compiled active set
-    from ``x0``, the Python path's proximal retry in one compiled step.
+    QP (``unbias``) up to three proximal rounds ``f - epsilon [z_j; 0]`` remove
+    the Tikhonov bias as the Python path's ``_unbiased`` does. The rounds are
+    solved on the working set of the exact answer with one factorization
+    (``working_set_rounds``: a matrix-vector product per round, each round's
+    point certified on its own); a round that fails its certificate there (its
+    working set changed) is solved in full by the same solver and certified
+    (or polished) as the first answer, and a round that cannot be certified is
+    not taken. The rounds stop when the point no longer moves. A C solver that
+    returns no answer (dual active sets call some feasible, degenerate level
+    QPs infeasible: ``x0`` is feasible by construction) is retried by the
+    compiled active set from ``x0``, the Python path's proximal retry in one
+    compiled step.
 
     Returns:
         ``(x, outcome, iterations, polish_iterations, active, exitflag,
@@ -293,28 +297,44 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         the first answer (:data:`OUTCOMES`), the solver's iterations, the
         polish's (or the retry's) iterations, the final active-set size, the
         solver's last exit flag (0 for the active set), the time spent inside
-        the solver calls (the retry's included: it is a QP solver too) and
-        whether the active set retried, and the number of solver calls (the
-        proximal rounds and the retry each count: ``Solution.qp_calls`` counts
-        every call of a QP solver, as on the Python path).
+        the QP solves (the C solver calls, the rounds and the retry: each is a
+        QP solver), whether the active set retried, and the number of QP
+        solves (the first answer, each round, a round's attempt on the working
+        set that failed its certificate and the retry each count:
+        ``Solution.qp_calls`` counts every QP solved, as on the Python path).
     """
     if solver == SOLVER_ACTIVE_SET:
-        x, code, used, active, seconds = _active_set_qp(
+        x, code, used, active, seconds, calls = _active_set_qp(
             H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
         )
-        return x, code, used, 0, active, 0, seconds, False, 1
+        return x, code, used, 0, active, 0, seconds, False, calls
     x, code, iters, used, active, exitflag, seconds = _external_answer(
         solver, H, f, C, lo, hi, x0, act_tol, settings, work
     )
     if code == OUTCOME_SOLVER_FAILED:
-        x, code, used, active, retry = _active_set_qp(
+        x, code, used, active, retry, _calls = _active_set_qp(
             H, f, C, lo, hi, x0, act_tol, unbias, regularization, r
         )
-        return x, code, iters, used, active, exitflag, seconds + retry, True, 2
+        return x, code, iters, used, active, exitflag, seconds + retry, True, 1 + _calls
     if not _exact(code) or not unbias or regularization <= 0.0:
         return x, code, iters, used, active, exitflag, seconds, False, 1
     calls = 1
-    for _ in range(3):
+    left = 3
+    while left > 0:
+        t0 = _now()
+        x, taken, settled, k = working_set_rounds(
+            H, f, C, lo, hi, x, act_tol, regularization, r, left
+        )
+        seconds += _now() - t0
+        calls += taken
+        left -= taken
+        if taken > 0:
+            active = k
+        if settled or left == 0:
+            break
+        # the round failed its certificate on that working set: the solver solves it
+        calls += 2
+        left -= 1
         shifted = f.copy()
         for j in range(r):
             shifted[j] -= regularization * x[j]
@@ -324,7 +344,6 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         iters += it2
         used += u2
         seconds += s2
-        calls += 1
         if not _exact(c2):
             break
         step = np.abs(xr - x).max() if xr.shape[0] else 0.0
@@ -369,10 +388,10 @@ def run_cascade(
         (:data:`CASCADE_FAILURES`, 0 solved), the level that failed (-1: the
         minimum-norm step or none), a value that goes with the status (the hard
         violation, or the polish code of a failed QP), each level's rank (-1 if not
-        reached) and path code (:data:`PATH_NAMES`), the number of QP solver calls (a
-        level's proximal rounds each count), the time spent inside the QP solver calls
-        [s] (a C solver's certificate and the polish are not in it; the active set is
-        the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1 for the
+        reached) and path code (:data:`PATH_NAMES`), the number of QP solves (a
+        level's proximal rounds each count), the time spent inside the QP solves [s]
+        (the solver calls and the rounds; a C solver's certificate and the polish are
+        not in it; the active set is the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1 for the
         minimum-norm step), outcome (:data:`OUTCOMES`), solver iterations, final
         working-set size, how far the answer is from the feasible start, polish
         iterations and the solver's exit flag.

@@ -40,8 +40,20 @@ is how far that point leaves working row ``i`` (the Lagrangian bound on what
 leaving the rows can gain; large at an ill-conditioned vertex).
 If the working set does not settle (degenerate vertices), a primal
 active-set method from a known feasible point finishes the job under the
-same checks. Otherwise the solver's answer is not certified. This module imports numpy
-only; :mod:`tpqp.kernels.levelqp_numba` compiles the same functions.
+same checks. Otherwise the solver's answer is not certified.
+
+**De-bias rounds.** The level QP carries ``epsilon ||z||^2`` only to be
+strictly convex; proximal rounds ``f - epsilon [z_j; 0]`` remove its bias
+(:func:`unbias_level`). Each round is a QP whose working set is almost surely
+that of the exact answer it starts from, so the rounds are solved on that
+working set with one factorization (:func:`working_set_rounds`): the
+equality-constrained step is a matrix-vector product per round, then the
+round's point is certified (every row on its bounds to round-off, the working
+rows' multipliers of the right sign, stationarity). A round that fails a check
+(the working set changed) is solved in full by the polish instead.
+
+This module imports numpy only; :mod:`tpqp.kernels.levelqp_numba` compiles the
+same functions.
 """
 
 from __future__ import annotations
@@ -57,6 +69,8 @@ __all__ = [
     "POLISH_EXACT",
     "polish_qp",
     "qp_cost",
+    "unbias_level",
+    "working_set_rounds",
 ]
 
 #: outcome codes of :func:`polish_qp`
@@ -641,3 +655,217 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     if code != POLISH_OK and code != POLISH_ACTIVE_SET:
         return x.copy(), code, total, k
     return xp, code, total, k
+
+
+def _lower_solve(L, b):
+    """``L^-1 b`` by forward substitution, ``L`` lower triangular (its upper part unread)."""
+    p = b.shape[0]
+    y = np.zeros(p)
+    for i in range(p):
+        s = b[i]
+        for j in range(i):
+            s -= L[i, j] * y[j]
+        y[i] = s / L[i, i]
+    return y
+
+
+def _upper_solve(U, b):
+    """``U^-1 b`` by back substitution, ``U`` upper triangular (its lower part unread)."""
+    p = b.shape[0]
+    y = np.zeros(p)
+    for i in range(p - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, p):
+            s -= U[i, j] * y[j]
+        y[i] = s / U[i, i]
+    return y
+
+
+def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
+    """KKT certificate of a round's point on its working set (see :func:`working_set_rounds`).
+
+    The tolerances are the cascade's for an exact answer: every row within
+    ``t_i = 1e-12 (1 + ||C_i|| ||x||_inf) (1 + |bound|)`` of its bounds (a
+    working row of its bound, from either side), the working rows' multipliers
+    ``lambda = R^-1 Q_1^T (H x + g)`` of the right sign and the stationarity
+    residual ``H x + g - C_W^T lambda`` within ``t_d = 1e-10 (1 + ||H x||_inf +
+    ||g||_inf)``.
+    """
+    n = x.shape[0]
+    m = C.shape[0]
+    k = rows.shape[0]
+    Hx = H @ x
+    grad = Hx + g
+    t_d = 1e-10 * (1.0 + (np.abs(Hx).max() + np.abs(g).max() if n else 0.0))
+    resid = grad.copy()
+    if k:
+        lam = _upper_solve(Rk, Q1t @ grad)
+        for j in range(k):
+            i = rows[j]
+            resid -= lam[j] * C[i]
+            if lo[i] == hi[i]:
+                continue  # an equality row: either sign
+            if (side[i] < 0 and lam[j] < -t_d) or (side[i] > 0 and lam[j] > t_d):
+                return False
+    if n and np.abs(resid).max() > t_d:
+        return False
+    x_inf = np.abs(x).max() if n else 0.0
+    Cx = C @ x
+    for i in range(m):
+        t = 1e-12 * (1.0 + c_norm[i] * x_inf)
+        if side[i] != 0:
+            b = lo[i] if side[i] < 0 else hi[i]
+            if abs(Cx[i] - b) > t * (1.0 + abs(b)):
+                return False
+            continue
+        if np.isfinite(lo[i]) and lo[i] - Cx[i] > t * (1.0 + abs(lo[i])):
+            return False
+        if np.isfinite(hi[i]) and Cx[i] - hi[i] > t * (1.0 + abs(hi[i])):
+            return False
+    return True
+
+
+def working_set_rounds(H, f, C, lo, hi, x, act_tol, regularization, r, rounds):
+    r"""Proximal de-bias rounds on the working set of an exact answer, one factorization.
+
+    Round ``j`` solves the level QP with ``f - epsilon [z_j; 0]`` (``z_j`` the
+    first ``r`` entries of the last point) on the working set ``W`` of ``x``:
+    the rows within ``act_tol (1 + |bound|)`` of a bound, as the polish takes
+    them, dependent ones left out (:func:`_working_set_qr`). With
+    ``C_W^T = Q [R; 0]``, ``Q = [Q_1 Q_2]`` and the Cholesky factor ``L`` of
+    ``Q_2^T H Q_2``, computed once,
+
+    .. math::
+
+        x_{j+1} = x_b - Q_2 L^{-T} L^{-1} Q_2^T (H x_b + g_j), \quad
+        x_b = Q_1 R^{-T} b_W, \quad
+        \lambda = R^{-1} Q_1^T (H x_{j+1} + g_j),
+
+    each round two triangular solves with ``L`` and products with ``Q_2``, and
+    every round's point is certified on its own (:func:`_round_certified`).
+    The rounds stop when the point no longer moves (``1e-14`` relative), when
+    ``rounds`` are taken, or at the first round that fails the certificate (its
+    working set is not that of ``x``: the caller solves that round in full).
+
+    Args:
+        H: positive definite Hessian, shape (n, n).
+        f: gradient of the level QP (unshifted), shape (n,).
+        C: constraint rows, shape (m, n).
+        lo: lower bounds, shape (m,) (``-inf`` allowed).
+        hi: upper bounds, shape (m,) (``+inf`` allowed).
+        x: an exact answer of the level QP (or of its last round), shape (n,).
+        act_tol: a row within ``act_tol * (1 + |bound|)`` of a bound is in ``W``.
+        regularization: ``epsilon``, the weight of ``||z||^2`` in ``H``.
+        r: the number of ``z`` entries (the first ``r`` of ``x``).
+        rounds: the most rounds to take.
+
+    Returns:
+        ``(x, taken, settled, active)``: the last certified point (``x`` if
+        none), the rounds taken, whether the point stopped moving, and the size
+        of ``W``. ``taken < rounds`` and not ``settled``: round ``taken + 1``
+        failed its certificate (or ``Q_2^T H Q_2`` is not positive definite).
+    """
+    n = H.shape[0]
+    m = C.shape[0]
+    c_norm = np.sqrt((C * C).sum(axis=1)) if m else np.zeros(0)
+    Cx = C @ x
+    side = np.zeros(m, dtype=np.int64)
+    for i in range(m):  # the polish's starting working set
+        dl = Cx[i] - lo[i]
+        du = hi[i] - Cx[i]
+        if lo[i] == hi[i]:
+            side[i] = -1
+        elif np.isfinite(lo[i]) and dl <= act_tol * (1.0 + abs(lo[i])) and dl <= du:
+            side[i] = -1
+        elif np.isfinite(hi[i]) and du <= act_tol * (1.0 + abs(hi[i])):
+            side[i] = 1
+    idx = np.flatnonzero(side)
+    key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
+    order = idx[np.argsort(key)]
+    k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
+    Q = np.eye(n)
+    _apply_q_matrix(V, tau, k, Q)
+    bW = np.where(side[rows] < 0, lo[rows], hi[rows])
+    Rk = np.ascontiguousarray(R[:k, :k])
+    Q1t = np.ascontiguousarray(Q[:, :k].T)
+    xb = Q1t.T @ _lower_solve(np.ascontiguousarray(Rk.T), bW) if k else np.zeros(n)
+    Q2 = np.ascontiguousarray(Q[:, k:])
+    L = np.zeros((0, 0))
+    if n > k:
+        try:
+            L = np.linalg.cholesky(Q2.T @ (H @ Q2))
+        except Exception:  # not positive definite on the free directions
+            return x.copy(), 0, False, k
+    Lt = np.ascontiguousarray(L.T)
+    Q2t = np.ascontiguousarray(Q2.T)
+    Hxb = H @ xb
+    for t in range(rounds):
+        g = f.copy()
+        for j in range(r):
+            g[j] -= regularization * x[j]
+        xn = xb.copy()
+        if n > k:
+            u = _upper_solve(Lt, _lower_solve(L, -(Q2t @ (Hxb + g))))
+            xn += Q2 @ u
+        if not _round_certified(H, g, C, lo, hi, xn, side, rows, Q1t, Rk, c_norm):
+            return x, t, False, k
+        step = np.abs(xn - x).max() if n else 0.0
+        x = xn
+        if step <= 1e-14 * (1.0 + (np.abs(x).max() if n else 0.0)):
+            return x, t + 1, True, k
+    return x, rounds, False, k
+
+
+def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
+    r"""Remove the Tikhonov bias of ``epsilon ||z||^2`` from an exact level answer.
+
+    The minimizer of the level QP is biased by about
+    ``epsilon ||z|| / sigma^2`` along a level's small singular values
+    ``sigma`` (1e-7 for ``sigma`` = 0.03), enough to call a satisfied row
+    violated and fix the wrong face for every lower level. Up to three
+    proximal rounds with the same weight,
+    ``x_{j+1} = argmin 1/2 x^T H_0 x + f^T x + epsilon/2 ||z - z_j||^2``
+    (the level QP with ``f - epsilon [z_j; 0]``), shrink that bias by
+    ``epsilon / (sigma^2 + epsilon)`` each, to the unregularized level optimum
+    on the same active set. The rounds are solved on the working set of the
+    last point (:func:`working_set_rounds`); a round that fails its
+    certificate there is polished in full from the last point
+    (:func:`polish_qp`, phase 2 from ``x0``), and a round the polish cannot
+    certify is not taken. The rounds stop when the point no longer moves.
+
+    Returns:
+        ``(x, iterations, calls, active)``: the point, the polish iterations
+        spent, the rounds solved (each a QP: a round that failed its
+        certificate and was polished counts twice) and the size of the last
+        round's working set (-1 if no round was taken).
+    """
+    n = H.shape[0]
+    used = 0
+    calls = 0
+    active = -1
+    left = 3
+    while left > 0:
+        x, taken, settled, k = working_set_rounds(
+            H, f, C, lo, hi, x, act_tol, regularization, r, left
+        )
+        calls += taken
+        left -= taken
+        if taken > 0:
+            active = k
+        if settled or left == 0:
+            break
+        calls += 2  # the round that failed its certificate, then its polish
+        left -= 1
+        g = f.copy()
+        for j in range(r):
+            g[j] -= regularization * x[j]
+        xr, code, iters, a2 = polish_qp(H, g, C, lo, hi, x, x0, act_tol, 8, 20 * n)
+        used += iters
+        if code != POLISH_OK and code != POLISH_ACTIVE_SET:
+            break
+        step = np.abs(xr - x).max() if n else 0.0
+        x = xr
+        active = a2
+        if step <= 1e-14 * (1.0 + (np.abs(x).max() if n else 0.0)):
+            break
+    return x, used, calls, active

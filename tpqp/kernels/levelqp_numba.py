@@ -2,11 +2,12 @@
 
 The functions are the numpy reference's own source compiled by numba: the
 reference stays the specification, and the tests cross-check the two on
-random and degenerate QPs. ``polish_qp`` calls the compiled helpers: its code
-object is compiled with the reference's globals, the helpers replaced by their
-compiled twins. The two Householder updates are written as loops here (the
-same arithmetic as the reference's rank-one updates, without their temporary
-arrays; the tests compare them). Importing this module imports numba; it is imported on first
+random and degenerate QPs. ``polish_qp``, ``working_set_rounds`` and
+``unbias_level`` call the compiled helpers: each code object is compiled with
+the reference's globals, the helpers replaced by their compiled twins. The two
+Householder updates are written as loops here (the same arithmetic as the
+reference's rank-one updates, without their temporary arrays; the tests
+compare them). Importing this module imports numba; it is imported on first
 use only, never by ``import tpqp``.
 """
 
@@ -19,7 +20,7 @@ from numba import njit
 
 from . import levelqp
 
-__all__ = ["polish_qp"]
+__all__ = ["polish_qp", "unbias_level", "working_set_rounds"]
 
 
 @njit(cache=True)
@@ -53,15 +54,24 @@ def _reflect_columns(X, w, tau, start):
 _globals = dict(vars(levelqp))
 _globals["_reflect_rows"] = _reflect_rows
 _globals["_reflect_columns"] = _reflect_columns
+# each compiled with the reference's globals, the helpers before their callers
 for _name in (
     "_working_set_qr",
     "_append_row",
     "_drop_row",
     "_reflect_symmetric",
     "_apply_q_matrix",
+    "_lower_solve",
+    "_upper_solve",
+    "_round_certified",
+    "polish_qp",
+    "working_set_rounds",
+    "unbias_level",
 ):
     _globals[_name] = njit(cache=True)(
         types.FunctionType(getattr(levelqp, _name).__code__, _globals, _name)
     )
 
-polish_qp = njit(cache=True)(types.FunctionType(levelqp.polish_qp.__code__, _globals, "polish_qp"))
+polish_qp = _globals["polish_qp"]
+working_set_rounds = _globals["working_set_rounds"]
+unbias_level = _globals["unbias_level"]

@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 
 from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
-from .levelqp_numba import polish_qp
+from .levelqp_numba import polish_qp, unbias_level
 
 __all__ = [
     "PATH_CLOSED",
@@ -404,28 +404,21 @@ def polish_level(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, regulariza
     ``polish_qp`` on the answer ``x`` (see :mod:`tpqp.kernels.levelqp`); on an
     exact outcome and ``regularization > 0``, up to three proximal rounds with
     the same weight, ``f - epsilon [z_j; 0]`` (``z`` the first ``r``
-    entries), each polished from the last point; a round that cannot be
-    certified is not taken, and the rounds stop when the point no longer
-    moves (``1e-14`` relative). ``HierarchicalQP._polished`` and
-    ``HierarchicalQP._unbiased`` are the numpy reference.
+    entries), solved on the working set of the polished point with one
+    factorization, a round that fails its certificate there polished in full
+    (``unbias_level``); a round that cannot be certified is not taken, and the
+    rounds stop when the point no longer moves (``1e-14`` relative).
+    ``HierarchicalQP._polished`` and ``HierarchicalQP._unbiased`` are the
+    numpy reference.
 
     Returns:
-        ``(x_p, code, iterations, active)`` as ``polish_qp``, the iterations of
-        every round included.
+        ``(x_p, code, iterations, active, rounds)``: ``polish_qp``'s first
+        four, the iterations of every round's polish included, and the
+        number of rounds solved (each a QP, see ``unbias_level``).
     """
     xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations)
+    calls = 0
     if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and regularization > 0.0:
-        for _ in range(3):
-            shifted = f.copy()
-            for j in range(r):
-                shifted[j] -= regularization * xp[j]
-            xr, c2, it2, _a = polish_qp(H, shifted, C, lo, hi, xp, x0, act_tol, 8, 20 * H.shape[0])
-            used += it2
-            if c2 != POLISH_OK and c2 != POLISH_ACTIVE_SET:
-                break
-            step = np.abs(xr - xp).max() if xr.shape[0] else 0.0
-            xp = xr
-            scale = 1.0 + (np.abs(xp).max() if xp.shape[0] else 0.0)
-            if step <= 1e-14 * scale:
-                break
-    return xp, code, used, active
+        xp, more, calls, _a = unbias_level(H, f, C, lo, hi, xp, x0, act_tol, regularization, r)
+        used += more
+    return xp, code, used, active, calls
