@@ -164,7 +164,7 @@ def test_compiled_solution_records_paths_polish_and_qp_counts(solvers):
     assert solution.ok
     np.testing.assert_allclose(solution.ydot, [1.0, 1.0, 0.25], atol=1e-12)
     assert solution.extras["paths"] == ["satisfied", "qp:active-set", "closed-form"]
-    assert solution.qp_calls == 1
+    assert solution.qp_calls == 2  # the level QP and its one de-bias round (no bias: it stops)
     assert solution.qp_time >= 0.0
     (record,) = solution.extras["polish"]
     assert record["level"] == 1 and record["solver"] == "active-set"
@@ -280,7 +280,7 @@ def test_a_level_the_kernel_cannot_certify_reruns_on_the_python_path(solvers):
     assert fallback["level"] == 1
     assert "active-set QP not certified" in fallback["reason"]
     assert "did not finish" in fallback["reason"]
-    assert solution.qp_calls == 2  # the kernel's QP and daqp's
+    assert solution.qp_calls == 3  # the kernel's QP, its de-bias round, and daqp's
 
 
 def test_warmup_compiles_the_cascade_kernel(solvers):

@@ -165,13 +165,13 @@ def test_compiled_rounds_match_the_numpy_reference(act_tol):
     where ``H`` is well conditioned, on 1200 random and degenerate level QPs; the
     whole de-bias loop too. On every QP both kernels' points are feasible and
     descend the unregularized cost."""
-    settled = fallback = compared = 0
+    settled = compared = 0
     for qp, x in cases(0, 1200):
         H, f, C, lo, hi, x0, r = qp
         scale = 1.0 + np.abs(x).max()
         well = np.linalg.cond(H) < WELL_CONDITIONED
-        a = levelqp.working_set_rounds(H, f, C, lo, hi, x.copy(), act_tol, EPS, r, 3)
-        b = compiled.working_set_rounds(H, f, C, lo, hi, x.copy(), act_tol, EPS, r, 3)
+        a = levelqp.working_set_rounds(H, f, C, lo, hi, x.copy(), f, act_tol, EPS, r, 3)
+        b = compiled.working_set_rounds(H, f, C, lo, hi, x.copy(), f, act_tol, EPS, r, 3)
         assert descends(qp, x, a[0]) and descends(qp, x, b[0])
         if well:
             assert a[1:] == b[1:], (a[1:], b[1:])
@@ -184,9 +184,8 @@ def test_compiled_rounds_match_the_numpy_reference(act_tol):
             assert a[1:] == b[1:], (a[1:], b[1:])
             np.testing.assert_allclose(b[0], a[0], rtol=0, atol=1e-10 * scale)
             compared += 1
-            fallback += a[1] > 0  # a round polished in full
-    # both branches ran: rounds that settled on the working set, and fallbacks
-    assert settled > 600 and fallback > 0 and compared > 300, (settled, fallback, compared)
+    # the rounds settled on the working set on most QPs (the fallback: tests below)
+    assert settled > 600 and compared > 300, (settled, compared)
 
 
 def test_rounds_on_the_working_set_match_rounds_solved_in_full():
@@ -268,7 +267,7 @@ def test_a_round_that_changes_the_working_set_is_solved_in_full(kernel):
     functions = levelqp if kernel == "numpy" else compiled
     # on the answer's working set (empty) the first round leaves the row: refused
     xw, taken, settled, active = functions.working_set_rounds(
-        H, f, C, lo, hi, x.copy(), ACT_TOL, EPS, r, 3
+        H, f, C, lo, hi, x.copy(), f, ACT_TOL, EPS, r, 3
     )
     assert (taken, settled, active) == (0, False, 0)
     np.testing.assert_array_equal(xw, x)

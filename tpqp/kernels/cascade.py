@@ -320,10 +320,11 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         return x, code, iters, used, active, exitflag, seconds, False, 1
     calls = 1
     left = 3
+    fx = f  # the gradient of the QP that x solves
     while left > 0:
         t0 = _now()
         x, taken, settled, k = working_set_rounds(
-            H, f, C, lo, hi, x, act_tol, regularization, r, left
+            H, f, C, lo, hi, x, fx, act_tol, regularization, r, left
         )
         seconds += _now() - t0
         calls += taken
@@ -347,7 +348,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
         if not _exact(c2):
             break
         step = np.abs(xr - x).max() if xr.shape[0] else 0.0
-        x, active, exitflag = xr, a2, e2
+        x, active, exitflag, fx = xr, a2, e2, shifted
         scale = 1.0 + (np.abs(x).max() if x.shape[0] else 0.0)
         if step <= 1e-14 * scale:
             break
@@ -391,10 +392,11 @@ def run_cascade(
         reached) and path code (:data:`PATH_NAMES`), the number of QP solves (a
         level's proximal rounds each count), the time spent inside the QP solves [s]
         (the solver calls and the rounds; a C solver's certificate and the polish are
-        not in it; the active set is the solver), and one row per QP (:data:`RECORD_COLUMNS`): level (-1 for the
-        minimum-norm step), outcome (:data:`OUTCOMES`), solver iterations, final
-        working-set size, how far the answer is from the feasible start, polish
-        iterations and the solver's exit flag.
+        not in it; the active set is the solver), and one row per QP
+        (:data:`RECORD_COLUMNS`): level (-1 for the minimum-norm step), outcome
+        (:data:`OUTCOMES`), solver iterations, final working-set size, how far the
+        answer is from the feasible start, polish iterations and the solver's exit
+        flag.
     """
     t_end = _now() + time_left
     M, n = J.shape

@@ -312,6 +312,54 @@ def _reflect_columns(X, w, tau, start):
     X[start:] -= np.outer(w[start:], tau * (w[start:] @ X[start:]))
 
 
+def _nonnegative_combination(A, grad, g_scale, outer):
+    """Nonnegative least squares ``min ||A mu - grad||, mu >= 0`` (Lawson-Hanson).
+
+    At most ``outer`` columns enter the passive set (0: ``mu = 0``); the
+    passive columns' least squares by the normal equations (small, usually well
+    conditioned), ``lstsq`` when they are dependent. Returns ``(mu, resid)``,
+    ``resid = grad - A mu``.
+    """
+    p = A.shape[1]
+    mu = np.zeros(p)
+    passive = np.zeros(p, dtype=np.bool_)
+    resid = grad - A @ mu
+    for _outer in range(outer):
+        wdual = A.T @ resid
+        best, jbest = 1e-12 * g_scale, -1
+        for j in range(p):
+            if not passive[j] and wdual[j] > best:
+                best, jbest = wdual[j], j
+        if jbest < 0:
+            break
+        passive[jbest] = True
+        for _inner in range(3 * p + 3):
+            pidx = np.flatnonzero(passive)
+            Ap = np.ascontiguousarray(A[:, pidx])
+            try:
+                Lp = np.linalg.cholesky(Ap.T @ Ap)
+                sol = np.linalg.solve(Lp.T, np.linalg.solve(Lp, Ap.T @ grad))
+            except Exception:
+                sol = np.linalg.lstsq(Ap, grad)[0]
+            if (sol > 0.0).all():
+                mu[:] = 0.0
+                mu[pidx] = sol
+                break
+            alpha = 1.0
+            for q in range(pidx.shape[0]):
+                if sol[q] <= 0.0:
+                    j = pidx[q]
+                    alpha = min(alpha, mu[j] / (mu[j] - sol[q]))
+            for q in range(pidx.shape[0]):
+                j = pidx[q]
+                mu[j] += alpha * (sol[q] - mu[j])
+                if mu[j] <= 1e-15 * g_scale:
+                    mu[j] = 0.0
+                    passive[j] = False
+        resid = grad - A @ mu
+    return mu, resid
+
+
 def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     """Polish a QP answer on its active set (see the module docstring).
 
@@ -577,44 +625,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             for j in range(k):
                 unique = unique and at[rows[j]]
             A = np.ascontiguousarray((C[act] * sgn[act][:, None]).T)
-            mu = np.zeros(p)
-            passive = np.zeros(p, dtype=np.bool_)
-            resid = grad - A @ mu
-            for _outer in range(0 if unique else 3 * p + 3):
-                wdual = A.T @ resid
-                best, jbest = 1e-12 * g_scale, -1
-                for j in range(p):
-                    if not passive[j] and wdual[j] > best:
-                        best, jbest = wdual[j], j
-                if jbest < 0:
-                    break
-                passive[jbest] = True
-                for _inner in range(3 * p + 3):
-                    pidx = np.flatnonzero(passive)
-                    Ap = np.ascontiguousarray(A[:, pidx])
-                    # normal equations (small, usually well conditioned); lstsq
-                    # when the passive columns are dependent
-                    try:
-                        Lp = np.linalg.cholesky(Ap.T @ Ap)
-                        sol = np.linalg.solve(Lp.T, np.linalg.solve(Lp, Ap.T @ grad))
-                    except Exception:
-                        sol = np.linalg.lstsq(Ap, grad)[0]
-                    if (sol > 0.0).all():
-                        mu[:] = 0.0
-                        mu[pidx] = sol
-                        break
-                    alpha = 1.0
-                    for q in range(pidx.shape[0]):
-                        if sol[q] <= 0.0:
-                            j = pidx[q]
-                            alpha = min(alpha, mu[j] / (mu[j] - sol[q]))
-                    for q in range(pidx.shape[0]):
-                        j = pidx[q]
-                        mu[j] += alpha * (sol[q] - mu[j])
-                        if mu[j] <= 1e-15 * g_scale:
-                            mu[j] = 0.0
-                            passive[j] = False
-                resid = grad - A @ mu
+            _mu, resid = _nonnegative_combination(A, grad, g_scale, 0 if unique else 3 * p + 3)
             if np.abs(resid).max() <= 1e-10 * g_scale:
                 worst_j = -1  # nonnegative multipliers exist: the KKT conditions hold
         if worst_i >= 0:
@@ -725,13 +736,15 @@ def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
     return True
 
 
-def working_set_rounds(H, f, C, lo, hi, x, act_tol, regularization, r, rounds):
+def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds):
     r"""Proximal de-bias rounds on the working set of an exact answer, one factorization.
 
     Round ``j`` solves the level QP with ``f - epsilon [z_j; 0]`` (``z_j`` the
     first ``r`` entries of the last point) on the working set ``W`` of ``x``:
     the rows within ``act_tol (1 + |bound|)`` of a bound, as the polish takes
-    them, dependent ones left out (:func:`_working_set_qr`). With
+    them, dependent ones left out (:func:`_working_set_qr`), or, where their
+    multipliers at ``x`` have a wrong sign, the rows of positive multipliers
+    found by nonnegative least squares over all of them. With
     ``C_W^T = Q [R; 0]``, ``Q = [Q_1 Q_2]`` and the Cholesky factor ``L`` of
     ``Q_2^T H Q_2``, computed once,
 
@@ -754,6 +767,8 @@ def working_set_rounds(H, f, C, lo, hi, x, act_tol, regularization, r, rounds):
         lo: lower bounds, shape (m,) (``-inf`` allowed).
         hi: upper bounds, shape (m,) (``+inf`` allowed).
         x: an exact answer of the level QP (or of its last round), shape (n,).
+        fx: the gradient of the QP that ``x`` solves (``f``, or the last
+            round's shifted gradient), shape (n,).
         act_tol: a row within ``act_tol * (1 + |bound|)`` of a bound is in ``W``.
         regularization: ``epsilon``, the weight of ``||z||^2`` in ``H``.
         r: the number of ``z`` entries (the first ``r`` of ``x``).
@@ -782,9 +797,54 @@ def working_set_rounds(H, f, C, lo, hi, x, act_tol, regularization, r, rounds):
     idx = np.flatnonzero(side)
     key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
     order = idx[np.argsort(key)]
+    at = side.copy()
     k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
     Q = np.eye(n)
     _apply_q_matrix(V, tau, k, Q)
+    # x solves the QP of gradient fx: on the right working set its multipliers
+    # have the right sign. Else (a degenerate vertex, where an independent subset
+    # of the rows at a bound may have wrong signs, or a row near its bound that
+    # is not active) the rows of positive nonnegative multipliers over all the
+    # rows at a bound form the working set, the largest first.
+    Hx = H @ x
+    grad = Hx + fx
+    g_scale = 1.0 + (np.abs(Hx).max() + np.abs(fx).max() if n else 0.0)
+    lam = _upper_solve(np.ascontiguousarray(R[:k, :k]), np.ascontiguousarray(Q[:, :k].T) @ grad)
+    wrong = False
+    for j in range(k):
+        i = rows[j]
+        if lo[i] != hi[i] and lam[j] * at[i] > 1e-10 * g_scale:
+            wrong = True
+    if wrong:
+        p = idx.shape[0]
+        q = 0
+        for j in range(p):
+            q += 2 if lo[idx[j]] == hi[idx[j]] else 1
+        A = np.zeros((n, q))
+        col = np.zeros(q, dtype=np.int64)
+        q = 0
+        for j in range(p):
+            i = idx[j]
+            A[:, q] = -at[i] * C[i]  # H x + f = sum_i mu_i (-side_i) C_i, mu >= 0
+            col[q] = i
+            q += 1
+            if lo[i] == hi[i]:
+                A[:, q] = at[i] * C[i]
+                col[q] = i
+                q += 1
+        mu, resid = _nonnegative_combination(A, grad, g_scale, 3 * q + 3)
+        if np.abs(resid).max() <= 1e-10 * g_scale:
+            side[:] = 0
+            weight = np.zeros(m)
+            for j in range(q):
+                if mu[j] > 0.0:
+                    side[col[j]] = at[col[j]]
+                    weight[col[j]] += mu[j]
+            idx = np.flatnonzero(side)
+            order = idx[np.argsort(-weight[idx])]
+            k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
+            Q = np.eye(n)
+            _apply_q_matrix(V, tau, k, Q)
     bW = np.where(side[rows] < 0, lo[rows], hi[rows])
     Rk = np.ascontiguousarray(R[:k, :k])
     Q1t = np.ascontiguousarray(Q[:, :k].T)
@@ -844,9 +904,10 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
     calls = 0
     active = -1
     left = 3
+    fx = f  # the gradient of the QP that x solves
     while left > 0:
         x, taken, settled, k = working_set_rounds(
-            H, f, C, lo, hi, x, act_tol, regularization, r, left
+            H, f, C, lo, hi, x, fx, act_tol, regularization, r, left
         )
         calls += taken
         left -= taken
@@ -865,6 +926,7 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
             break
         step = np.abs(xr - x).max() if n else 0.0
         x = xr
+        fx = g
         active = a2
         if step <= 1e-14 * (1.0 + (np.abs(x).max() if n else 0.0)):
             break

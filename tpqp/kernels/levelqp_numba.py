@@ -61,6 +61,7 @@ for _name in (
     "_drop_row",
     "_reflect_symmetric",
     "_apply_q_matrix",
+    "_nonnegative_combination",
     "_lower_solve",
     "_upper_solve",
     "_round_certified",
