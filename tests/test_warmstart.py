@@ -280,3 +280,7 @@ def test_the_stack_of_tasks_needs_no_retry_and_matches_numpy():
         # the DAQP levels: answered (exit flag 1), no retry
         daqp_levels = [p for p in got.extras["polish"] if p["level"] in (0, 1)]
         assert len(daqp_levels) == 2 and all(p["exitflag"] == 1 for p in daqp_levels)
+        assert all(p["solver"] == "daqp" for p in daqp_levels)
+        # the vertex levels' records name the solver that solved them
+        vertex = [p for p in got.extras["polish"] if p["level"] in (2, 3, 4)]
+        assert [p["solver"] for p in vertex] == ["active-set"] * 3

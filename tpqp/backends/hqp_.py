@@ -741,11 +741,17 @@ class HierarchicalQP(Backend):
             float(self.profile.certify_tol), self._deadline - time.perf_counter(),
             kc.SOLVER_CODES[name], self._qp_settings,
         )  # fmt: skip
-        # Python numbers once (tolist), not a numpy scalar per field
+        # Python numbers once (tolist), not a numpy scalar per field; a level
+        # whose start is a degenerate vertex was solved by the active set
+        path_list = paths.tolist()
         records = [
             {
                 "level": None if row[0] < 0 else int(row[0]),
-                "solver": name,
+                "solver": (
+                    "active-set"
+                    if row[0] >= 0 and path_list[int(row[0])] == kc.PATH_QP_VERTEX
+                    else name
+                ),
                 "outcome": kc.OUTCOMES[int(row[1])],
                 "iterations": int(row[2]),
                 "active": int(row[3]),
