@@ -226,6 +226,7 @@ def test_working_guess_is_the_independent_rows_at_a_bound(cases):
         flagged = start != 0
         assert not (flagged & ~(at_upper | at_lower)).any()
         assert (start[flagged & at_upper] == 1).all() and (start[flagged & at_lower] == -1).all()
+
         # the flagged rows are independent of each other and of the equality rows,
         # and with those they span the tight rows
         def rank_of(mask, C=C):

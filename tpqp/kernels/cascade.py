@@ -205,7 +205,7 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
     iterations = 20 * (C.shape[0] + H.shape[0]) + 20
     epsilon = regularization if unbias else 0.0  # no rounds on the minimum-norm step
     x, code, used, active, rounds = polish_level(
-        H, f, C, lo, hi, x0, x0, act_tol, 0, iterations, epsilon, r
+        H, f, C, lo, hi, x0, x0, act_tol, np.int64(0), iterations, epsilon, r
     )
     return x, code, used, active, _now() - t0, 1 + rounds
 
@@ -369,7 +369,8 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
             _answer_guess(lam, start)
             rows[0] = m
         return x, OUTCOME_CERTIFIED, iters, 0, active, exitflag, seconds
-    rounds = 8  # then the primal active set from x0 finishes, as the Python path's polish
+    # then the primal active set from x0 finishes, as the Python path's polish
+    rounds = np.int64(8)
     limit = 20 * (C.shape[0] + H.shape[0]) + 20
     xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, limit)
     if code != POLISH_OK and code != POLISH_ACTIVE_SET:
@@ -428,7 +429,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
     if not _exact(code) or not unbias or regularization <= 0.0:
         return x, code, iters, used, active, exitflag, seconds, False, 1
     calls = 1
-    left = 3
+    left = np.int64(3)
     fx = f  # the gradient of the QP that x solves
     while left > 0:
         t0 = _now()
@@ -515,7 +516,8 @@ def run_cascade(
     G = np.zeros((M + 1, n))
     hlo = np.zeros(M + 1)
     hhi = np.zeros(M + 1)
-    nh = 0
+    nh = np.int64(0)  # np.int64, as every constant passed on below: numba
+    # compiles a callee once more for a literal's type (Literal[int](0))
     ranks = np.full(L, -1, dtype=np.int64)
     paths = np.zeros(L, dtype=np.int64)
     polish = np.zeros((L + 1, len(RECORD_COLUMNS)))
@@ -574,7 +576,7 @@ def run_cascade(
                     level_solver = SOLVER_ACTIVE_SET
                     paths[k] = PATH_QP_VERTEX
             x, code, used, polished, active, exitflag, seconds, retried, calls = _solve_qp(
-                level_solver, H, f, C, lo_q, hi_q, x0, act_tol, True, regularization, r,
+                level_solver, H, f, C, lo_q, hi_q, x0, act_tol, np.bool_(True), regularization, r,
                 settings, work,
             )  # fmt: skip
             if retried:
@@ -599,7 +601,7 @@ def run_cascade(
             held_include(G, hlo, hhi, nh, y_new, 0.0)
         # --- fix the level at its optimum (the point is exact) -----------------
         Z, nh, worst = fix_level(
-            Z, Vt, rank, Je, be, Ji, li, ui, y_new, True, 0.0, row_tol, G, hlo, hhi, nh,
+            Z, Vt, rank, Je, be, Ji, li, ui, y_new, np.bool_(True), 0.0, row_tol, G, hlo, hhi, nh,
             hold_margin,
         )  # fmt: skip
         if hard[k] and worst > certify_tol:
@@ -623,7 +625,7 @@ def run_cascade(
             _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
             guess_rows[0] = C.shape[0]
             x, code, used, polished, active, exitflag, seconds, _retried, calls = _solve_qp(
-                solver, H, f, C, lo_q, hi_q, x0, act_tol, False, 0.0, r, settings, work
+                solver, H, f, C, lo_q, hi_q, x0, act_tol, np.bool_(False), 0.0, r, settings, work
             )
             qp_time += seconds
             qp_calls += calls

@@ -398,7 +398,8 @@ def solve_dense(H, f, C, lo, hi, settings, problem, result, x, lam, sense):
         ``exitflag > 0``), DAQP's exit flag (:data:`DAQP_EXITS`) and its
         iteration count.
     """
-    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, sense, False)
+    cold = np.bool_(False)
+    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, sense, cold)
 
 
 @njit(cache=True)
@@ -434,7 +435,7 @@ def solve_dense_warm(H, f, C, lo, hi, settings, problem, result, x, lam, sense, 
     Returns:
         As :func:`solve_dense`.
     """
-    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start, True)
+    return _solve(H, f, C, lo, hi, settings, problem, result, x, lam, sense, start, np.bool_(True))
 
 
 @njit(cache=True)

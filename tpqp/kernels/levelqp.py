@@ -191,7 +191,7 @@ def _working_set_qr(C, order, c_norm, side):
     tau = np.zeros(n)
     R = np.zeros((n, n))
     rows = np.zeros(n, dtype=np.int64)
-    k = 0
+    k = np.int64(0)  # not a literal 0: see the note on counters below
     for t in range(p):
         i = order[t]
         if k >= n:
@@ -429,19 +429,22 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     # next when one row is all that changed: a blocking row appended
     # (``pending``), a row dropped (``dropping``: its place in ``rows``);
     # refactored every ``n`` updates and when Hr is not positive definite
-    k = 0
+    # counters and row indices start as np.int64: numba would compile every
+    # function they reach once more for a literal constant's type while it
+    # infers the loop (the reference runs the same in numpy)
+    k = np.int64(0)
     rows = np.zeros(n, dtype=np.int64)
     R = np.zeros((n, n))
     Q = np.eye(n)
     Hr = np.zeros((0, 0))
-    pending = -1
-    dropping = -1
+    pending = np.int64(-1)
+    dropping = np.int64(-1)
     updates = 0
     while True:
         it += 1
         total += 1
         appended, dropped = pending, dropping
-        pending = dropping = -1
+        pending = dropping = np.int64(-1)
         if not primal and it > max_rounds:
             if x0.shape[0] != n:
                 break
@@ -450,7 +453,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             # iterations confirm it), else from the feasible start
             primal = True
             it = 1
-            appended = dropped = -1  # a new working set: factored afresh
+            appended = dropped = np.int64(-1)  # a new working set: factored afresh
             Cs = C @ x
             start_tol = 0.0
             for i in range(m):
@@ -903,7 +906,7 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
     used = 0
     calls = 0
     active = -1
-    left = 3
+    left = np.int64(3)
     fx = f  # the gradient of the QP that x solves
     while left > 0:
         x, taken, settled, k = working_set_rounds(
@@ -920,7 +923,7 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
         g = f.copy()
         for j in range(r):
             g[j] -= regularization * x[j]
-        xr, code, iters, a2 = polish_qp(H, g, C, lo, hi, x, x0, act_tol, 8, 20 * n)
+        xr, code, iters, a2 = polish_qp(H, g, C, lo, hi, x, x0, act_tol, np.int64(8), 20 * n)
         used += iters
         if code != POLISH_OK and code != POLISH_ACTIVE_SET:
             break

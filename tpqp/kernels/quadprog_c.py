@@ -297,7 +297,7 @@ def solve_dense(H, f, C, lo, hi, fwork, iwork, x, lam, margin=0.0):  # pragma: n
             return xs, ls, STATUS_INFEASIBLE, 0
 
     # the one-sided constraints: equalities, then upper sides, then lower sides
-    meq = 0
+    meq = np.int64(0)  # not a literal: numba would compile _call for Literal[int](0)
     q = 0
     for i in range(m):
         if lo[i] == hi[i]:
