@@ -359,14 +359,18 @@ def test_cached_kernels_serve_an_installation_without_the_c_solvers(solvers):
 
 
 def test_compiled_qp_calls_count_every_solver_call():
-    """``qp_calls`` counts each call of the C solver, its proximal rounds included.
+    """``qp_calls`` counts each QP solved, the proximal rounds included.
 
-    A level QP whose first answer is exact gets one to three proximal rounds,
-    each a solver call (the first round always runs: it measures the bias);
-    the minimum-norm step has none. So the calls lie between
-    ``2 * levels + finishes`` and ``4 * levels + 2 * finishes`` (a retry by
-    the active set is one more call), counted from the per-QP records. Before,
-    each level counted once whatever its rounds.
+    A level QP whose first answer is exact gets one to three proximal rounds
+    (the first round always runs: it measures the bias). A round solved on
+    the answer's working set is one QP; one that fails its certificate there
+    and is solved again in full counts twice, so a level's rounds are 1 to 6
+    QPs whichever solver answered it (the C solver, or the active set from a
+    degenerate vertex); an active-set retry after the C solver gave no answer
+    is one more. The minimum-norm step has no rounds. So the count lies
+    between ``2 * levels + finishes`` and ``7 * levels + 2 * finishes +
+    retries``, counted from the per-QP records and paths. Before, each level
+    counted once whatever its rounds.
     """
     if "hqp-daqp" not in COMPILED:
         pytest.skip("DAQP's C API is not bound")
@@ -378,7 +382,6 @@ def test_compiled_qp_calls_count_every_solver_call():
         levels = sum(r["level"] is not None for r in records)
         finishes = len(records) - levels
         assert levels > 0
-        # a level whose start is a degenerate vertex: one call of the active set
-        v = solution.extras["paths"].count("qp:active-set (degenerate vertex start)")
-        low, high = 2 * (levels - v) + v + finishes, 4 * (levels - v) + v + 2 * finishes
+        retries = sum(p.endswith("->active-set") for p in solution.extras["paths"])
+        low, high = 2 * levels + finishes, 7 * levels + 2 * finishes + retries
         assert low <= solution.qp_calls <= high
