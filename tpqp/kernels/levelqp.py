@@ -360,6 +360,27 @@ def _nonnegative_combination(A, grad, g_scale, outer):
     return mu, resid
 
 
+def _bound_sides(Cx, lo, hi, act_tol):
+    """The rows at a bound at a point with row values ``Cx``.
+
+    ``side[i]``: ``-1`` at the lower bound (an equality row always), ``+1`` at
+    the upper bound, ``0`` free; a row is at a bound within
+    ``act_tol * (1 + |bound|)``, the nearer one when both are.
+    """
+    m = Cx.shape[0]
+    side = np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        dl = Cx[i] - lo[i]
+        du = hi[i] - Cx[i]
+        if lo[i] == hi[i]:
+            side[i] = -1
+        elif np.isfinite(lo[i]) and dl <= act_tol * (1.0 + abs(lo[i])) and dl <= du:
+            side[i] = -1
+        elif np.isfinite(hi[i]) and du <= act_tol * (1.0 + abs(hi[i])):
+            side[i] = 1
+    return side
+
+
 def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     """Polish a QP answer on its active set (see the module docstring).
 
@@ -404,19 +425,9 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     c_max = c_norm.max() if m else 0.0
     x_scale = 1.0 + np.abs(x).max() if n else 1.0
     cost_solver = 0.5 * (x @ (H @ x)) + f @ x
-    # side[i]: 0 free, -1 at its lower bound, +1 at its upper bound
-    side = np.zeros(m, dtype=np.int64)
     added = np.zeros(m, dtype=np.int64)  # iteration at which a row was added (0: at start)
     Cx = C @ x
-    for i in range(m):
-        dl = Cx[i] - lo[i]
-        du = hi[i] - Cx[i]
-        if lo[i] == hi[i]:
-            side[i] = -1
-        elif np.isfinite(lo[i]) and dl <= act_tol * (1.0 + abs(lo[i])) and dl <= du:
-            side[i] = -1
-        elif np.isfinite(hi[i]) and du <= act_tol * (1.0 + abs(hi[i])):
-            side[i] = 1
+    side = _bound_sides(Cx, lo, hi, act_tol)
     cur = x.copy()
     xp = x.copy()
     primal = False
@@ -787,16 +798,7 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
     m = C.shape[0]
     c_norm = np.sqrt((C * C).sum(axis=1)) if m else np.zeros(0)
     Cx = C @ x
-    side = np.zeros(m, dtype=np.int64)
-    for i in range(m):  # the polish's starting working set
-        dl = Cx[i] - lo[i]
-        du = hi[i] - Cx[i]
-        if lo[i] == hi[i]:
-            side[i] = -1
-        elif np.isfinite(lo[i]) and dl <= act_tol * (1.0 + abs(lo[i])) and dl <= du:
-            side[i] = -1
-        elif np.isfinite(hi[i]) and du <= act_tol * (1.0 + abs(hi[i])):
-            side[i] = 1
+    side = _bound_sides(Cx, lo, hi, act_tol)  # the polish's starting working set
     idx = np.flatnonzero(side)
     key = np.abs(Cx[idx] - np.where(side[idx] < 0, lo[idx], hi[idx]))
     order = idx[np.argsort(key)]

@@ -57,6 +57,7 @@ _globals["_reflect_columns"] = _reflect_columns
 # each compiled with the reference's globals, the helpers before their callers
 for _name in (
     "_working_set_qr",
+    "_bound_sides",
     "_append_row",
     "_drop_row",
     "_reflect_symmetric",
