@@ -367,8 +367,8 @@ def test_threads_sharing_a_solver_do_not_share_buffers():
 
 
 def test_solver_finite_check_agrees_with_the_entrywise_test():
-    """``Solver.solve``'s quick NaN/inf test of the answer against ``np.isfinite`` entry-wise."""
-    from tpqp.backends.registry import _finite
+    """``all_finite`` (``Solver.solve``'s NaN/inf test of an answer) against ``np.isfinite``."""
+    from tpqp.solution import all_finite
 
     rng = np.random.default_rng(3)
     for size in (0, 1, 2, 6, 64, 65, 200):
@@ -385,5 +385,7 @@ def test_solver_finite_check_agrees_with_the_entrywise_test():
             elif kind == 5:
                 x = x[::2]  # a strided view
             with np.errstate(over="ignore", invalid="ignore"):  # all_finite's reduction
-                assert _finite(x) is bool(np.isfinite(x).all()), (size, kind)
-    assert _finite(np.array([1, 2])) and not _finite(np.array([1.0, np.nan], dtype=np.float32))
+                assert all_finite(x) is bool(np.isfinite(x).all()), (size, kind)
+    assert all_finite(np.array([1, 2])) and not all_finite(
+        np.array([1.0, np.nan], dtype=np.float32)
+    )

@@ -50,13 +50,22 @@ def stable_norm(x: NDArray[np.float64]) -> float:
     return scale * math.sqrt(float(y @ y))
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def all_finite(x: NDArray[np.float64]) -> bool:
     """Every entry of ``x`` is finite (one sum; the exact test only if the sum is not finite).
 
     The sum of finite entries is finite unless it overflows (entries near
     1.8e308); NaN or infinity anywhere makes it NaN or infinity. Only when
-    the sum is not finite is the entry-by-entry test run.
+    the sum is not finite is the entry-by-entry test run. A short float64
+    vector (the answer of a control step) is summed as Python floats, a third
+    of the cost of numpy's reduction.
     """
+    if type(x) is np.ndarray and x.dtype is _FLOAT64 and x.size <= 64:
+        if math.isfinite(sum(x.tolist())):
+            return True
+        return bool(np.isfinite(x).all())
     try:
         total = float(np.add.reduce(x, axis=None))
     except (TypeError, ValueError):

@@ -316,7 +316,7 @@ class Solver:
         solution = self.backend.solve(levels, n)
         solution.solve_time = time.perf_counter() - start
         solution._levels = levels
-        if solution.status is Status.SOLVED and not _finite(solution.ydot):
+        if solution.status is Status.SOLVED and not all_finite(solution.ydot):
             solution.status = Status.NON_FINITE
         if solution.status is not Status.SOLVED and self.on_failure == "raise":
             where = "" if solution.failed_level is None else f" at level {solution.failed_level}"
@@ -329,26 +329,6 @@ class Solver:
                 solution=solution,
             )
         return solution
-
-
-_FLOAT = np.dtype(np.float64)
-
-
-def _finite(ydot: Any) -> bool:
-    """:func:`~tpqp.solution.all_finite`, with a cheaper first test for a short ndarray.
-
-    The sum of a short vector's entries as Python floats costs a third of a
-    numpy reduction; it is finite when every entry is (unless it overflows,
-    or an entry is NaN or infinite: then the exact test decides).
-    """
-    if (
-        type(ydot) is np.ndarray
-        and ydot.dtype is _FLOAT
-        and ydot.size <= 64
-        and math.isfinite(sum(ydot.tolist()))
-    ):
-        return True
-    return all_finite(ydot)
 
 
 def solve(
