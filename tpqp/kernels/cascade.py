@@ -561,10 +561,10 @@ def run_cascade(
             # in z: the levels above pinned what is left) a dual method goes
             # astray (DAQP calls such QPs infeasible) and the primal active set
             # from that vertex decides in a few iterations
-            tight, guess_rank = _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
-            guess_rows[0] = C.shape[0]
             level_solver = solver
-            if solver != SOLVER_ACTIVE_SET:
+            if solver != SOLVER_ACTIVE_SET:  # the active set needs neither guess nor test
+                tight, guess_rank = _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
+                guess_rows[0] = C.shape[0]
                 vertex = guess_rank == nx and tight > nx
                 if not vertex and nc > r > 0:
                     held_tight, held_rank = _working_guess(
@@ -622,8 +622,9 @@ def run_cascade(
             if _now() >= t_end:
                 return (y, CASCADE_TIME_LIMIT, -1, 0.0, ranks, paths, qp_calls, qp_time,
                         polish[:npolish])  # fmt: skip
-            _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
-            guess_rows[0] = C.shape[0]
+            if solver == SOLVER_DAQP:  # the only solver that starts from a guess
+                _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
+                guess_rows[0] = C.shape[0]
             x, code, used, polished, active, exitflag, seconds, _retried, calls = _solve_qp(
                 solver, H, f, C, lo_q, hi_q, x0, act_tol, np.bool_(False), 0.0, r, settings, work
             )
