@@ -131,6 +131,34 @@ def _ones(m: int) -> NDArray[np.float64]:
     return ones
 
 
+def _rate_norm(rates: list[float]) -> float:
+    """Euclidean norm of a reference rate, for its saturation: ``sqrt(sum r_i^2)``.
+
+    The plain sum of squares in row order (the compiled stack build,
+    :func:`tpqp.tasks._kernels.stack_rows`, runs the same operations, so
+    both give the same bits); scaled by the largest ``|r_i|`` when the sum
+    overflows or underflows, so that huge or tiny rates keep an accurate
+    norm. A NaN or an infinite rate gives a NaN or an infinite norm.
+    """
+    total = 0.0
+    for rate in rates:
+        total += rate * rate
+    if 1e-300 < total < 1e300:
+        return math.sqrt(total)
+    scale = 0.0
+    for rate in rates:
+        size = abs(rate)
+        if size > scale:
+            scale = size
+    if not 0.0 < scale < math.inf:  # zero rates (sum 0), or a NaN or an infinite rate
+        return total
+    total = 0.0
+    for rate in rates:
+        ratio = rate / scale
+        total += ratio * ratio
+    return scale * math.sqrt(total)
+
+
 def _positive(value: Any, what: str, owner: str, allow_inf: bool = False) -> float:
     try:
         number = float(value)
@@ -278,7 +306,7 @@ class Task(abc.ABC):
 
     def _saturate(self, xdot: NDArray[np.float64]) -> NDArray[np.float64]:
         if self.max_rate < math.inf:
-            norm = math.hypot(*xdot.tolist())  # a few rows: cheaper than a numpy reduction
+            norm = _rate_norm(xdot.tolist())  # a few rows: cheaper than a numpy reduction
             if norm > self.max_rate:
                 xdot = xdot * (self.max_rate / norm)
         return xdot
@@ -539,7 +567,7 @@ class InequalityTask(Task):
         if len(rates) == 1:
             rates[0] = max(-max_rate, min(max_rate, rates[0]))  # the norm of one row
         elif max_rate < math.inf:
-            norm = math.hypot(*rates)
+            norm = _rate_norm(rates)
             if norm > max_rate:
                 scale = max_rate / norm
                 rates = [rate * scale for rate in rates]
