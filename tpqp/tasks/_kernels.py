@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["manipulability_gradient", "rows_valid"]
+__all__ = ["manipulability_gradient", "rows_valid", "stack_rows"]
 
 
 @njit(cache=True)
@@ -119,3 +119,128 @@ def manipulability_gradient(
         b1 += g2 * w0 - g0 * w2
         b2 += g0 * w1 - g1 * w0
     return mu
+
+
+#: the rules of :func:`stack_rows`, one per row
+RULE_TARGET = 0  # equality: xdot = gain (x_star - x)
+RULE_MINIMUM = 1  # inequality x >= x_min
+RULE_MAXIMUM = 2  # inequality x <= x_max
+RULE_NEARER = 3  # inequality with both thresholds: the nearer one rules
+RULE_RATE = 4  # velocity: xdot = the given rate
+
+
+@njit(cache=True)
+def _rate_norm(V: np.ndarray, first: int, stop: int) -> float:
+    """``tpqp.tasks.task._rate_norm`` of ``V[0, first:stop]``: the same operations."""
+    total = 0.0
+    for i in range(first, stop):
+        total += V[0, i] * V[0, i]
+    if total > 1e-300 and total < 1e300:
+        return math.sqrt(total)
+    scale = 0.0
+    for i in range(first, stop):
+        size = abs(V[0, i])
+        if size > scale:
+            scale = size
+    if not (scale > 0.0 and scale < math.inf):
+        return total
+    total = 0.0
+    for i in range(first, stop):
+        ratio = V[0, i] / scale
+        total += ratio * ratio
+    return scale * math.sqrt(total)
+
+
+@njit(cache=True)
+def stack_rows(
+    J: np.ndarray,
+    X: np.ndarray,
+    rows: np.ndarray,
+    segments: np.ndarray,
+    transitions: np.ndarray,
+    V: np.ndarray,
+) -> bool:
+    """The rows' fields of every task of a stack in one pass, then their value test.
+
+    The operations of ``EqualityTask._objective``, ``VelocityTask._objective``
+    and ``InequalityTask._scalar_rows`` (their reference), row by row, in the
+    same order on the same numbers, then the transition activation: the
+    same bits as ``Task.compute``. Min and max as Python's builtins
+    (``min(a, b)`` is ``b if b < a else a``), so NaN goes where it goes there.
+
+    Args:
+        J: stacked Jacobians, shape (M, n) (only checked here).
+        X: the tasks' values ``x``, shape (M,), followed by the targets
+            ``x_star`` of the equality tasks and the rates of the velocity
+            tasks (where ``segments`` says).
+        rows: per row, shape (7, M): its rule (``RULE_*``), ``x_min``,
+            ``x_max``, band, middle, ``x_min + band``, ``x_max - band``
+            (inequality rows; ``-inf``/``+inf`` for a missing threshold).
+        segments: per task, shape (T, 6): its first row, one past its last,
+            1 if its rate is clamped row by row (an inequality task of one
+            row) else 0, the offset of its target or rate in ``X`` (-1:
+            none), its gain and its ``max_rate`` (``inf``: none).
+        transitions: per task, its transition activation, shape (T,).
+        V: output ``(xdot, activation, lower, upper)``, shape (4, M).
+
+    Returns:
+        :func:`rows_valid` of ``J`` and ``V``.
+    """
+    pi, inf = math.pi, math.inf
+    for k in range(segments.shape[0]):
+        first, stop = int(segments[k, 0]), int(segments[k, 1])
+        clamp, target = segments[k, 2] != 0.0, int(segments[k, 3]) - first
+        gain, max_rate, transition = segments[k, 4], segments[k, 5], transitions[k]
+        rule = rows[0, first] if stop > first else RULE_TARGET
+        if rule == RULE_TARGET or rule == RULE_RATE:
+            for i in range(first, stop):
+                if rule == RULE_TARGET:
+                    V[0, i] = gain * (X[target + i] - X[i])
+                else:
+                    V[0, i] = X[target + i]
+            if max_rate < inf:
+                norm = _rate_norm(V, first, stop)
+                if norm > max_rate:
+                    scale = max_rate / norm
+                    for i in range(first, stop):
+                        V[0, i] = V[0, i] * scale
+            for i in range(first, stop):
+                V[1, i] = 1.0 * transition
+                V[2, i] = V[0, i]
+                V[3, i] = V[0, i]
+            continue
+        for i in range(first, stop):
+            value = X[i]
+            rule = rows[0, i]
+            if rule == RULE_MINIMUM or (rule == RULE_NEARER and value <= rows[4, i]):
+                s = (value - rows[1, i]) / rows[3, i]
+                x_star = rows[5, i]
+            else:
+                s = (rows[2, i] - value) / rows[3, i]
+                x_star = rows[6, i]
+            s = 0.0 if 0.0 > s else s  # min(max(s, 0.0), 1.0)
+            s = 1.0 if 1.0 < s else s
+            a = 0.5 + 0.5 * math.cos(pi * s)
+            V[0, i] = gain * (x_star - value) if a > 0.0 else 0.0
+            V[1, i] = a * transition
+            if rule != RULE_MAXIMUM:
+                low = gain * (rows[1, i] - value)
+                V[2, i] = max_rate if max_rate < low else low
+            else:
+                V[2, i] = -inf
+            if rule != RULE_MINIMUM:
+                high = gain * (rows[2, i] - value)
+                V[3, i] = -max_rate if -max_rate > high else high
+            else:
+                V[3, i] = inf
+        if clamp:
+            rate = V[0, first]
+            rate = rate if rate < max_rate else max_rate  # min(max_rate, rate)
+            V[0, first] = rate if rate > -max_rate else -max_rate  # max(-max_rate, rate)
+        elif max_rate < inf:
+            norm = _rate_norm(V, first, stop)
+            if norm > max_rate:
+                scale = max_rate / norm
+                for i in range(first, stop):
+                    V[0, i] = V[0, i] * scale
+    return rows_valid(J, V)

@@ -20,7 +20,15 @@ from ..level import Level, split_checked, split_levels
 from .actions import ActionManager
 from .exceptions import TaskError
 from .robot import Robot
-from .task import Task, TaskRows
+from .task import (
+    _SCALAR_ROWS,
+    EqualityTask,
+    InequalityTask,
+    Task,
+    TaskRows,
+    VelocityTask,
+    _new_rows,
+)
 
 __all__ = ["PriorityGroup", "PriorityStack", "StackProblem"]
 
@@ -30,6 +38,16 @@ _KERNELS = ("numba", "numpy")
 #: structure): see PriorityStack._fast_levels
 _Shapes = list[tuple[tuple[int, ...], tuple[int, ...]]]
 _Layout = tuple[_Shapes, list[slice], list[bool], list[str], tuple[object, ...]]
+#: how the compiled build reads a task's target: EqualityTask.target, VelocityTask.rate,
+#: none (an InequalityTask: its thresholds, recorded once)
+_TARGET, _RATE, _THRESHOLDS = 0, 1, 2
+#: what PriorityStack._compiled_levels reads: see _plan
+_Plan = tuple[
+    list[tuple[Task, tuple[int, ...], tuple[int, ...], int, object, float, float]],
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]
 
 
 class PriorityGroup:
@@ -107,11 +125,16 @@ class PriorityStack:
             multiply the tasks' activations (tasks in no action: 1).
         robot: if given, every task is bound to it now, so that a bad frame
             name or size fails here rather than at the first build.
-        kernel: ``"numba"`` (default): the builds after the first check the
-            values of the stacked rows in one compiled pass
-            (:func:`tpqp.tasks._kernels.rows_valid`, loaded on the second
-            build); ``"numpy"``: with numpy reductions, the reference. Both
-            apply the same rules and raise the same errors.
+        kernel: ``"numba"`` (default): the builds after the first compute
+            the rates, activations and bounds of every task's rows and check
+            the stacked values in one compiled pass
+            (:func:`tpqp.tasks._kernels.stack_rows`, loaded on the second
+            build), for the tasks whose rows are those of
+            :class:`EqualityTask`, :class:`VelocityTask` or (up to 8 rows)
+            :class:`InequalityTask`; a stack with another task takes the
+            numpy path. ``"numpy"``: each task's :meth:`Task.compute` and a
+            vectorized check, the reference. Both give the same bits and
+            raise the same errors.
 
     Raises:
         TaskError: no group, a task in two groups, an action task missing
@@ -134,6 +157,7 @@ class PriorityStack:
             )
         self.kernel = kernel
         self._rows_valid: Callable[[np.ndarray, np.ndarray], bool] | None = None
+        self._stack_rows: Callable[..., bool] | None = None
         if isinstance(groups, (Task, PriorityGroup)) or len(groups) == 0:
             raise TaskError("PriorityStack needs a sequence of groups (at least one)")
         self.groups: list[PriorityGroup] = []
@@ -160,6 +184,7 @@ class PriorityStack:
                     )
         self.actions = actions
         self._layout: _Layout | None = None
+        self._plan: _Plan | None = None
         if robot is not None:
             self.bind(robot)
 
@@ -203,6 +228,11 @@ class PriorityStack:
             transitions = self.actions.transition_activations(t)
         else:
             transitions = {}
+        plan = self._plan
+        if plan is not None:
+            built = self._compiled_levels(plan, robot, transitions)
+            if built is not None:
+                return StackProblem(built[0], built[1], time.perf_counter() - start, t)
         all_rows: list[list[TaskRows]] = []
         flat: list[TaskRows] = []
         for group in self.groups:
@@ -296,6 +326,7 @@ class PriorityStack:
         """
         groups = self.groups
         self._layout = None
+        self._plan = None
         try:
             if not _rows_aligned(flat):
                 raise ValueError("rows of different lengths")
@@ -321,11 +352,191 @@ class PriorityStack:
             first += size
         shapes = [(r.J.shape, r.J.shape[:1]) for r in flat]
         self._layout = (shapes, slices, hard, names, self._structure(robot))
+        if self.kernel == "numba":
+            self._plan = _plan(self.tasks, shapes)
         return levels
+
+    def _compiled_levels(
+        self, plan: _Plan, robot: Robot, transitions: dict[int, float]
+    ) -> tuple[list[Level], list[list[TaskRows]]] | None:
+        """The levels and rows in one compiled pass, or None if the plan does not apply.
+
+        The plan (:func:`_plan`) is recorded with the layout by the full
+        path, for a stack whose every task has the rows of
+        :class:`EqualityTask`, :class:`VelocityTask` or :class:`InequalityTask`
+        (up to 8 rows). Per task, in Python: its value and Jacobian
+        (``_evaluate``), their shapes checked as in :meth:`_fast_levels`, and
+        its target or rate (read at every build: a new goal applies at once);
+        then the stacked values, the recorded constants and the transition
+        activations go through :func:`tpqp.tasks._kernels.stack_rows`, which
+        computes every rate, activation and bound as ``Task.compute`` does
+        (the same bits) and checks the values, and
+        :func:`tpqp.level.split_checked` makes the levels. Anything the plan
+        does not cover (a structure change, a task unbound or rebound, a new
+        gain, ``max_rate`` or thresholds, another shape, a transition outside
+        [0, 1]) drops the plan and the layout and returns None: the full
+        path then handles it, raises its errors and records them again.
+        """
+        layout = self._layout
+        if layout is None or self._structure(robot) != layout[4]:
+            return self._drop_plan()
+        model = robot.model
+        entries, row_constants, segments, ones = plan
+        values: list[np.ndarray] = []
+        jacobians: list[np.ndarray] = []
+        targets: list[np.ndarray] = []
+        for task, J_shape, x_shape, source, recorded, gain, max_rate in entries:
+            if (
+                task._bound_model is not model
+                or task.gain is not gain
+                or task.max_rate is not max_rate
+            ):
+                return self._drop_plan()
+            x, J = task._evaluate(robot)
+            if not (J.shape == J_shape and x.shape == x_shape):
+                return self._drop_plan()
+            values.append(x)
+            jacobians.append(J)
+            if source == _TARGET:
+                target = task.target  # type: ignore[attr-defined]
+            elif source == _RATE:
+                target = task.rate  # type: ignore[attr-defined]
+            elif task._row_constants is recorded:  # type: ignore[attr-defined]
+                continue  # thresholds: recorded in row_constants
+            else:
+                return self._drop_plan()
+            if target.shape != x_shape:
+                return self._drop_plan()
+            targets.append(target)
+        if transitions:
+            get = transitions.get
+            weights = [get(id(entry[0]), 1.0) for entry in entries]
+            for weight in weights:
+                if not 0.0 <= weight <= 1.0:
+                    return self._drop_plan()  # Task.compute names the task
+            activations = np.array(weights, dtype=float)
+        else:
+            activations = ones
+        try:
+            J = np.concatenate(jacobians, axis=0)
+            X = np.concatenate(values + targets)
+        except (TypeError, ValueError):
+            return self._drop_plan()
+        if J.dtype != _FLOAT or X.dtype != _FLOAT:
+            return self._drop_plan()
+        V = np.empty((4, J.shape[0]))
+        kernel = self._stack_rows
+        if kernel is None:
+            from ._kernels import stack_rows  # numba: on first use only
+
+            kernel = self._stack_rows = stack_rows
+        valid = kernel(J, X, row_constants, segments, activations, V)
+        _, slices, hard, names, _ = layout
+        levels = split_checked(J, V, slices, hard, names, values_checked=valid)
+        xdot, activation, lower, upper = V
+        all_rows: list[list[TaskRows]] = []
+        k = stop = 0
+        for group in self.groups:
+            rows = []
+            for task in group.tasks:
+                first = stop
+                stop = first + entries[k][2][0]
+                rows.append(
+                    _new_rows(
+                        TaskRows,
+                        (
+                            task.name,
+                            task.kind,
+                            task.category,
+                            values[k],
+                            jacobians[k],
+                            xdot[first:stop],
+                            activation[first:stop],
+                            lower[first:stop],
+                            upper[first:stop],
+                        ),
+                    )
+                )
+                k += 1
+            all_rows.append(rows)
+        return levels, all_rows
+
+    def _drop_plan(self) -> tuple[list[Level], list[list[TaskRows]]] | None:
+        """Forget the layout and the plan (the next full path records them again): None."""
+        self._layout = None
+        self._plan = None
+        return None
 
     def __repr__(self) -> str:
         inner = "\n    ".join(repr(group) for group in self.groups)
         return f"PriorityStack(\n    {inner}\n)"
+
+
+def _plan(tasks: list[Task], shapes: _Shapes) -> _Plan | None:
+    """What :meth:`PriorityStack._compiled_levels` needs, or None if a task is not covered.
+
+    Covered: a task whose rows are computed by the base classes' own
+    methods (``compute``, ``_saturate`` and ``_objective``, with
+    ``EqualityTask._target`` or ``InequalityTask._scalar_rows``, i.e. up to
+    8 inequality rows): :func:`tpqp.tasks._kernels.stack_rows` runs the
+    same operations. A subclass that overrides any of them keeps its own
+    rows, through the numpy path.
+
+    Returns:
+        Per task ``(task, J shape, x shape, source, thresholds, gain,
+        max_rate)`` (the last three as recorded: a change drops the plan);
+        the rows' constants, shape (7, M), and the tasks' segments, shape
+        (T, 6), of :func:`tpqp.tasks._kernels.stack_rows`; and T ones (the
+        transition activations of a stack without actions).
+    """
+    from ._kernels import RULE_MAXIMUM, RULE_MINIMUM, RULE_NEARER, RULE_RATE, RULE_TARGET
+
+    entries: list[tuple[Task, tuple[int, ...], tuple[int, ...], int, object, float, float]] = []
+    constants: list[list[float]] = []
+    segments: list[tuple[float, ...]] = []
+    first = 0
+    offset = sum(x_shape[0] for _, x_shape in shapes)  # targets follow the values in X
+    rules = (RULE_MINIMUM, RULE_MAXIMUM, RULE_NEARER)  # by InequalityTask's rule 0, 1, 2
+    for task, (J_shape, x_shape) in zip(tasks, shapes, strict=True):
+        cls = type(task)
+        m = x_shape[0]
+        if cls.compute is not Task.compute or cls._saturate is not Task._saturate:
+            return None
+        recorded: object = None
+        clamp = 0
+        target = -1
+        if isinstance(task, EqualityTask) and cls._objective is EqualityTask._objective:
+            if getattr(cls, "_target", None) is not EqualityTask._target:
+                return None
+            source, target = _TARGET, offset
+            constants.extend([float(RULE_TARGET)] + [0.0] * 6 for _ in range(m))
+        elif isinstance(task, VelocityTask) and cls._objective is VelocityTask._objective:
+            source, target = _RATE, offset
+            constants.extend([float(RULE_RATE)] + [0.0] * 6 for _ in range(m))
+        elif (
+            isinstance(task, InequalityTask)
+            and cls._objective is InequalityTask._objective
+            and getattr(cls, "_scalar_rows", None) is InequalityTask._scalar_rows
+            and task._m == m
+            and m <= _SCALAR_ROWS
+        ):
+            source = _THRESHOLDS
+            recorded = task._row_constants
+            constants.extend(
+                [float(rules[rule]), *map(float, rest)] for rule, *rest in task._row_constants
+            )
+            clamp = int(m == 1)
+        else:
+            return None
+        if target >= 0:
+            offset += m
+        entries.append((task, J_shape, x_shape, source, recorded, task.gain, task.max_rate))
+        segments.append((first, first + m, clamp, target, task.gain, task.max_rate))
+        first += m
+    row_constants = np.array(constants, dtype=float).reshape(first, 7).T.copy()
+    table = np.array(segments, dtype=float).reshape(-1, 6)
+    ones = np.ones(len(entries))
+    return entries, row_constants, table, ones
 
 
 def _rows_aligned(flat: list[TaskRows]) -> bool:
