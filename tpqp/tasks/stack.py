@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -83,9 +84,17 @@ class PriorityGroup:
         return f"PriorityGroup({self.name!r}: {tags}{', hard' if self.hard else ''})"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class StackProblem:
     """The levels one state produced (the output of :meth:`PriorityStack.build`).
+
+    Args:
+        levels: see Attributes.
+        rows: the rows, or a function of no arguments that makes them (called
+            on the first read of :attr:`rows`: a control loop that only
+            solves the levels never pays for them).
+        build_time: see Attributes.
+        t: see Attributes.
 
     Attributes:
         levels: one :class:`tpqp.Level` per group, highest priority first.
@@ -96,9 +105,33 @@ class StackProblem:
     """
 
     levels: list[Level]
-    rows: list[list[TaskRows]] = field(repr=False)
     build_time: float
-    t: float | None = None
+    t: float | None
+    _rows: list[list[TaskRows]] | Callable[[], list[list[TaskRows]]] = field(
+        repr=False, compare=False
+    )
+
+    def __init__(
+        self,
+        levels: list[Level],
+        rows: list[list[TaskRows]] | Callable[[], list[list[TaskRows]]],
+        build_time: float,
+        t: float | None = None,
+    ) -> None:
+        setattr_ = object.__setattr__  # frozen: the dataclass's own __init__ does the same
+        setattr_(self, "levels", levels)
+        setattr_(self, "_rows", rows)
+        setattr_(self, "build_time", build_time)
+        setattr_(self, "t", t)
+
+    @property
+    def rows(self) -> list[list[TaskRows]]:
+        """Per level, the :class:`tpqp.tasks.TaskRows` of its tasks (made on first read)."""
+        rows = self._rows
+        if callable(rows):
+            rows = rows()
+            object.__setattr__(self, "_rows", rows)
+        return rows
 
     def describe(self) -> str:
         """A table of levels and tasks: rows, activation range, kind and category."""
@@ -358,8 +391,8 @@ class PriorityStack:
 
     def _compiled_levels(
         self, plan: _Plan, robot: Robot, transitions: dict[int, float]
-    ) -> tuple[list[Level], list[list[TaskRows]]] | None:
-        """The levels and rows in one compiled pass, or None if the plan does not apply.
+    ) -> tuple[list[Level], Callable[[], list[list[TaskRows]]]] | None:
+        """The levels and a maker of their rows in one compiled pass, or None if it cannot.
 
         The plan (:func:`_plan`) is recorded with the layout by the full
         path, for a stack whose every task has the rows of
@@ -433,35 +466,9 @@ class PriorityStack:
         valid = kernel(J, X, row_constants, segments, activations, V)
         _, slices, hard, names, _ = layout
         levels = split_checked(J, V, slices, hard, names, values_checked=valid)
-        xdot, activation, lower, upper = V
-        all_rows: list[list[TaskRows]] = []
-        k = stop = 0
-        for group in self.groups:
-            rows = []
-            for task in group.tasks:
-                first = stop
-                stop = first + entries[k][2][0]
-                rows.append(
-                    _new_rows(
-                        TaskRows,
-                        (
-                            task.name,
-                            task.kind,
-                            task.category,
-                            values[k],
-                            jacobians[k],
-                            xdot[first:stop],
-                            activation[first:stop],
-                            lower[first:stop],
-                            upper[first:stop],
-                        ),
-                    )
-                )
-                k += 1
-            all_rows.append(rows)
-        return levels, all_rows
+        return levels, partial(_task_rows, layout[4], values, jacobians, V)
 
-    def _drop_plan(self) -> tuple[list[Level], list[list[TaskRows]]] | None:
+    def _drop_plan(self) -> tuple[list[Level], Callable[[], list[list[TaskRows]]]] | None:
         """Forget the layout and the plan (the next full path records them again): None."""
         self._layout = None
         self._plan = None
@@ -470,6 +477,50 @@ class PriorityStack:
     def __repr__(self) -> str:
         inner = "\n    ".join(repr(group) for group in self.groups)
         return f"PriorityStack(\n    {inner}\n)"
+
+
+def _task_rows(
+    structure: tuple[object, ...],
+    values: list[np.ndarray],
+    jacobians: list[np.ndarray],
+    V: np.ndarray,
+) -> list[list[TaskRows]]:
+    """The rows of a compiled build (:class:`StackProblem` makes them on first read).
+
+    Args:
+        structure: the stack's structure at the build (``_structure``: the
+            model, then per group its tasks, hard flag and name).
+        values: each task's value, in stack order.
+        jacobians: each task's Jacobian.
+        V: the stacked ``(xdot, activation, lower, upper)``, read-only.
+    """
+    xdot, activation, lower, upper = V
+    all_rows: list[list[TaskRows]] = []
+    k = stop = 0
+    for group in structure[1:]:
+        rows = []
+        for task in group[0]:  # type: ignore[index]
+            first = stop
+            stop = first + values[k].shape[0]
+            rows.append(
+                _new_rows(
+                    TaskRows,
+                    (
+                        task.name,
+                        task.kind,
+                        task.category,
+                        values[k],
+                        jacobians[k],
+                        xdot[first:stop],
+                        activation[first:stop],
+                        lower[first:stop],
+                        upper[first:stop],
+                    ),
+                )
+            )
+            k += 1
+        all_rows.append(rows)
+    return all_rows
 
 
 def _plan(tasks: list[Task], shapes: _Shapes) -> _Plan | None:
