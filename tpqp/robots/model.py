@@ -180,11 +180,12 @@ class RobotModel:
             placement = self._placements.get(frame)
             if placement is None:
                 placement = self._placement_reference(frame)
-            R = np.array(placement.rotation)  # copies: Pinocchio updates its storage in place
-            p = np.array(placement.translation)
-            R.flags.writeable = False
-            p.flags.writeable = False
-            pose = (R, p)
+            # one copy (placement.rotation and .translation are views of Pinocchio's storage,
+            # which it updates in place): the homogeneous matrix, a new (4, 4) array, whose
+            # blocks are returned as views (not contiguous: numpy and Pinocchio accept them)
+            H = placement.homogeneous
+            H.flags.writeable = False
+            pose = (H[:3, :3], H[:3, 3])
             self._poses[frame] = pose
         return pose
 
