@@ -91,7 +91,7 @@ class PointingTask(InequalityTask):
         # since t_u^T [a x] = (t_u x a)^T (and, projected, t_u and t_e have no z).
         R, p = robot.frame_pose(self._fid)
         J6 = robot.frame_jacobian(self._fid)
-        a0, a1, a2 = (R @ self.axis).tolist()
+        a0, a1, a2 = R.dot(self.axis).tolist()  # ndarray.dot: cheaper than @ on small operands
         t0, t1, t2 = self.target.tolist()
         p0, p1, p2 = p.tolist()
         r0, r1, r2 = t0 - p0, t1 - p1, t2 - p2
@@ -137,7 +137,7 @@ class PointingTask(InequalityTask):
                 (t_u[0] * f1 - t_u[1] * f0) / a_norm,
             )
         )
-        return np.array((theta,)), (c @ J6).reshape(1, -1)
+        return np.array((theta,)), c.dot(J6).reshape(1, -1)
 
 
 class CameraCenteringTask(PointingTask):

@@ -194,9 +194,10 @@ class HorizontalAttitudeTask(_VehicleTask, InequalityTask):
         if theta < 1e-9 or math.pi - theta < 1e-9:  # no unique axis: the general rule
             theta, J = angle_between(R[:, 2], -so3().skew(R[:, 2]) @ J_w, _WORLD_UP)
             return np.array((theta,)), J
-        # n = (k_w x k_b) / sin(theta) = [-k1, k0, 0] / sin(theta), xdot = n . omega
-        J = (-k1 / sin_theta) * J_w[0] + (k0 / sin_theta) * J_w[1]
-        return np.array((theta,)), J.reshape(1, -1)
+        # n = (k_w x k_b) / sin(theta) = [-k1, k0, 0] / sin(theta), xdot = n . omega:
+        # one (1, 2) x (2, n) product (ndarray.dot: cheaper than @ or two scaled rows)
+        n = np.array(((-k1 / sin_theta, k0 / sin_theta),))
+        return np.array((theta,)), n.dot(J_w[:2])
 
 
 class AltitudeTask(_VehicleTask, InequalityTask):
@@ -254,10 +255,13 @@ class AltitudeTask(_VehicleTask, InequalityTask):
         self._check_rows(1)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        p = robot.frame_pose(self._fid)[1]
-        x = float(self.seafloor_normal @ (p - self.seafloor_point))
-        J = self.seafloor_normal @ robot.frame_jacobian(self._fid)[:3]
-        return np.array([x]), J.reshape(1, -1)
+        # n . (p - p_0) in Python floats; n^T J_v with ndarray.dot (cheaper than @ here)
+        p0, p1, p2 = robot.frame_pose(self._fid)[1].tolist()
+        n0, n1, n2 = self.seafloor_normal.tolist()
+        s0, s1, s2 = self.seafloor_point.tolist()
+        x = n0 * (p0 - s0) + n1 * (p1 - s1) + n2 * (p2 - s2)
+        J = self.seafloor_normal.dot(robot.frame_jacobian(self._fid)[:3])
+        return np.array((x,)), J.reshape(1, -1)
 
 
 class VehicleMotionTask(_VehicleTask, VelocityTask):
