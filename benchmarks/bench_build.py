@@ -9,19 +9,21 @@ so a disturbance of the shared machine hits all of them alike):
   (one ``pin.computeJointJacobians`` and ``pin.updateFramePlacements``);
 - ``eval``: the same, then every task's value and Jacobian (the frames'
   placements and Jacobians read from the robot for the first time);
-- ``rows``: the same, then every task's rows (``Task.compute``: value,
-  Jacobian, reference rate, activation, bounds);
-- ``build``: the same, then ``PriorityStack.build(robot, t)`` (the rows,
-  the transition activations, the stacking and the :class:`tpqp.Level`
-  creation);
+- ``build``: the same, then ``PriorityStack.build(robot, t)`` (the values
+  and Jacobians, the transition activations, every rate, activation and
+  bound, the stacking and the :class:`tpqp.Level` creation);
 - ``solve``: ``tpqp.Solver(backend).solve(levels)`` for ``icat`` and
   ``hqp-daqp`` on the levels of that state;
 - ``step``: ``set_configuration``, ``build`` and ``solve`` in one call, the
   whole control step but the integration.
 
 The table gives the phases as differences (``tasks = eval - kin``,
-``activ. = rows - eval``, ``levels = build - rows``) and the ratio
-``step / solve`` per backend. Times are medians over ``--repeat`` rounds of
+``rows = build - eval``: the transition activations, every rate,
+activation and bound, the stacking and the levels) and the ratio
+``step / solve`` per backend. ``--tasks`` adds, per task, a new state then
+that task's value and Jacobian (its frames read first), less the state
+alone: the build computes the rows of every task in one pass, not one
+``Task.compute`` per task. Times are medians over ``--repeat`` rounds of
 the mean of ``--inner`` calls (``--cpu``: the process CPU clock, less
 disturbed by other processes). Compare runs by these ratios, not by their
 absolute times, on a shared machine. BLAS pinned to one thread. Last, the
@@ -33,6 +35,7 @@ tasks' ``_evaluate`` to split the evaluation from the rows), so that a
 before/after comparison is two runs of this file.
 
 Usage: python benchmarks/bench_build.py [--repeat N] [--inner K] [--tasks] [--cpu]
+[--scenario NAME ...]
 """
 
 from __future__ import annotations
@@ -116,8 +119,6 @@ def _calls(scenario, t: float, solvers: dict) -> dict[str, Callable[[], object]]
     robot, stack = scenario.robot, scenario.stack
     q = robot.configuration
     tasks = stack.tasks
-    transitions = stack.actions.transition_activations(t) if stack.actions else {}
-    weights = [transitions.get(id(task), 1.0) for task in tasks]
     levels = stack.build(robot, t).levels
 
     def kin() -> None:
@@ -128,11 +129,6 @@ def _calls(scenario, t: float, solvers: dict) -> dict[str, Callable[[], object]]
         for task in tasks:
             task._evaluate(robot)
 
-    def rows() -> None:
-        robot.set_configuration(q)
-        for task, a in zip(tasks, weights, strict=True):
-            task.compute(robot, a)
-
     def build() -> None:
         robot.set_configuration(q)
         stack.build(robot, t)
@@ -140,7 +136,6 @@ def _calls(scenario, t: float, solvers: dict) -> dict[str, Callable[[], object]]
     calls: dict[str, Callable[[], object]] = {
         "kin": kin,
         "eval": evaluate,
-        "rows": rows,
         "build": build,
     }
     for backend, solver in solvers.items():
@@ -158,20 +153,22 @@ def _calls(scenario, t: float, solvers: dict) -> dict[str, Callable[[], object]]
     return calls
 
 
-def _task_calls(scenario, t: float) -> dict[str, Callable[[], object]]:
-    """Per task: a new state, then that task's rows (its frames read first); the state alone."""
+def _task_calls(scenario) -> dict[str, Callable[[], object]]:
+    """Per task: a new state, then that task's value and Jacobian (its frames read first).
+
+    And the state alone.
+    """
     robot, stack = scenario.robot, scenario.stack
     q = robot.configuration
-    transitions = stack.actions.transition_activations(t) if stack.actions else {}
 
-    def one(task, a: float) -> Callable[[], object]:
+    def one(task) -> Callable[[], object]:
         def call() -> None:
             robot.set_configuration(q)
-            task.compute(robot, a)
+            task._evaluate(robot)
 
         return call
 
-    calls = {task.name: one(task, transitions.get(id(task), 1.0)) for task in stack.tasks}
+    calls = {task.name: one(task) for task in stack.tasks}
     calls["(kinematics)"] = lambda: robot.set_configuration(q)
     return calls
 
@@ -189,13 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     CLOCK = time.process_time if args.cpu else time.perf_counter
 
     print(
-        "times in us (medians); tasks = values and Jacobians, activ. = rates, activations "
-        "and bounds, levels = stacking and Level creation; step/s = whole step / solve"
+        "times in us (medians); tasks = values and Jacobians, rows = rates, activations, "
+        "bounds, stacking and Level creation; step/s = whole step / solve"
     )
-    head = (
-        f"{'scenario':<20} {'t':>4} {'rows':>4} {'kin':>6} {'tasks':>6} {'activ.':>6} "
-        f"{'levels':>6} {'build':>6}"
-    )
+    head = f"{'scenario':<20} {'t':>4} {'M':>4} {'kin':>6} {'tasks':>6} {'rows':>6} {'build':>6}"
     for backend in BACKENDS:
         head += f" {backend:>9} {'step/s':>6}"
     print(head)
@@ -214,18 +208,16 @@ def main(argv: list[str] | None = None) -> int:
             m = sum(level.m for level in last_levels)
             medians = _interleaved(calls, args.repeat, args.inner)
             times = {key: value * 1e6 for key, value in medians.items()}
-            kin, ev, rw, bd = times["kin"], times["eval"], times["rows"], times["build"]
-            line = (
-                f"{name:<20} {t:4.2f} {m:4d} {kin:6.1f} {ev - kin:6.1f} {rw - ev:6.1f} "
-                f"{bd - rw:6.1f} {bd:6.1f}"
-            )
+            kin, ev, bd = times["kin"], times["eval"], times["build"]
+            line = f"{name:<20} {t:4.2f} {m:4d} {kin:6.1f} {ev - kin:6.1f} {bd - ev:6.1f}"
+            line += f" {bd:6.1f}"
             for backend in BACKENDS:
                 solve, step = times[f"solve {backend}"], times[f"step {backend}"]
                 ratios[backend].append(step / solve)
                 line += f" {solve:9.1f} {step / solve:6.2f}"
             print(line, flush=True)
             if args.tasks:
-                costs = _interleaved(_task_calls(scenario, t), args.repeat, args.inner)
+                costs = _interleaved(_task_calls(scenario), args.repeat, args.inner)
                 kin_alone = costs.pop("(kinematics)")
                 for task_name, cost in costs.items():
                     print(f"    {task_name:<28} {(cost - kin_alone) * 1e6:8.1f}")
