@@ -331,3 +331,67 @@ def test_a_transition_outside_0_1_raises_on_the_compiled_path(robot, monkeypatch
     monkeypatch.setattr(manager, "transition_activations", lambda t: {id(position): 1.5})
     with pytest.raises(TaskError, match="task 'reach': transition activation 1.5 not in"):
         stack.build(robot, 0.0)
+
+
+# --- the pointing kernel against its numpy reference --------------------------------------
+
+
+def _random_state(robot, rng):
+    eta = np.r_[rng.uniform(-2, 2, 3), rng.uniform(-0.6, 0.6, 2), rng.uniform(-np.pi, np.pi)]
+    robot.set_state(eta, rng.uniform(robot.joint_lower, robot.joint_upper))
+
+
+@pytest.mark.parametrize("horizontal", [True, False])
+def test_pointing_kernel_matches_numpy(robot, horizontal):
+    """400 states: random targets, targets on the axis (theta ~ 0) and behind it (~ pi)."""
+    rng = np.random.default_rng(11 + horizontal)
+    compiled = tasks.VehicleAlignmentTask([1.0, 0.0, 0.0], horizontal=horizontal)
+    reference = tasks.VehicleAlignmentTask([1.0, 0.0, 0.0], horizontal=horizontal, kernel="numpy")
+    camera = tasks.CameraCenteringTask([1.0, 0.0, 0.0])
+    camera_reference = tasks.CameraCenteringTask([1.0, 0.0, 0.0], kernel="numpy")
+    kinds = {"near 0": 0, "near pi": 0, "general": 0}
+    for k in range(400):
+        _random_state(robot, rng)
+        pairs = ((compiled, reference, "base_link"), (camera, camera_reference, "camera"))
+        for task, ref, frame in pairs:
+            R, p = robot.frame_pose(frame)
+            axis = R @ task.axis
+            distance = rng.uniform(0.05, 20.0)
+            if k % 4 == 0:  # on the axis, up to 1e-10 rad off
+                target = p + distance * (axis + rng.normal(size=3) * 1e-10 * (k % 8 == 0))
+            elif k % 4 == 1:  # behind
+                target = p - distance * (axis + rng.normal(size=3) * 1e-7 * (k % 8 == 1))
+            else:
+                target = p + rng.normal(size=3) * distance
+            task.set_target(target)
+            ref.set_target(target)
+            x, J = task.value(robot), task.jacobian(robot)
+            x_ref, J_ref = ref.value(robot), ref.jacobian(robot)
+            np.testing.assert_allclose(x, x_ref, rtol=0.0, atol=1e-15)
+            # the two differ in the round-off of R axis and c J6 (BLAS there, a loop here),
+            # which the Jacobian's 1 / sin(theta) amplifies near 0 and pi
+            theta = float(x_ref[0])
+            scale = max(1.0, float(np.abs(J_ref).max())) / max(math.sin(theta), 1e-300)
+            if theta >= 1e-9:
+                np.testing.assert_allclose(J, J_ref, rtol=0.0, atol=4e-16 * scale)
+            else:  # the minimum: zero Jacobians
+                assert not J.any() and not J_ref.any()
+            near = "near 0" if theta < 1e-6 else "near pi" if theta > np.pi - 1e-6 else "general"
+            kinds[near] += 1
+    assert min(kinds.values()) > 100
+
+
+def test_pointing_kernel_raises_the_numpy_errors(robot):
+    R, p = robot.frame_pose("base_link")
+    for kernel in ("numba", "numpy"):
+        above = tasks.VehicleAlignmentTask(p + [0.0, 0.0, -3.0], kernel=kernel)
+        with pytest.raises(TaskError, match="the target is above or below the frame origin"):
+            above.value(robot)
+        at = tasks.VehicleAlignmentTask(p, horizontal=False, kernel=kernel)
+        with pytest.raises(TaskError, match="the target is at the frame origin"):
+            at.value(robot)
+        vertical = tasks.VehicleAlignmentTask(p + 1.0, axis=R.T @ [0.0, 0.0, 1.0], kernel=kernel)
+        with pytest.raises(TaskError, match="the pointing axis is vertical"):
+            vertical.value(robot)
+    with pytest.raises(TaskError, match="kernel must be one of"):
+        tasks.VehicleAlignmentTask([1.0, 0.0, 0.0], kernel="C")

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["manipulability_gradient", "rows_valid", "stack_rows"]
+__all__ = ["manipulability_gradient", "pointing", "rows_valid", "stack_rows"]
 
 
 @njit(cache=True)
@@ -244,3 +244,88 @@ def stack_rows(
                 for i in range(first, stop):
                     V[0, i] = V[0, i] * scale
     return rows_valid(J, V)
+
+
+#: pointing's codes for what it leaves to the numpy path (angles are >= 0)
+POINTING_VERTICAL_AXIS = -1.0  # the projected axis vanishes: no heading
+POINTING_TARGET_AT_ORIGIN = -2.0  # the (projected) direction to the target vanishes
+POINTING_OPPOSITE = -3.0  # theta within 1e-9 of pi: no unique plane (angle_between's rule)
+
+
+@njit(cache=True)
+def pointing(
+    R: np.ndarray,
+    p: np.ndarray,
+    J6: np.ndarray,
+    axis: np.ndarray,
+    target: np.ndarray,
+    horizontal: bool,
+    J: np.ndarray,
+) -> float:
+    """Angle between a frame axis and the direction to a target, and its Jacobian.
+
+    The operations of ``PointingTask._evaluate_numpy`` in the same order
+    but for the two products (``R axis`` and ``c J6``, summed here row by
+    row, by BLAS there: round-off apart).
+
+    Args:
+        R: the frame's rotation, shape (3, 3).
+        p: its origin, shape (3,).
+        J6: its Jacobian ``[J_v; J_w]``, shape (6, n).
+        axis: the unit pointing axis in the frame, shape (3,).
+        target: the target point, world, shape (3,).
+        horizontal: project the axis and the direction on the horizontal plane.
+        J: output, shape (1, n): the angle's Jacobian.
+
+    Returns:
+        The angle [rad] in [0, pi] (``J`` written), or one of the negative
+        ``POINTING_*`` codes (``J`` not written): the caller raises, or takes
+        the numpy path.
+    """
+    a0 = R[0, 0] * axis[0] + R[0, 1] * axis[1] + R[0, 2] * axis[2]
+    a1 = R[1, 0] * axis[0] + R[1, 1] * axis[1] + R[1, 2] * axis[2]
+    a2 = R[2, 0] * axis[0] + R[2, 1] * axis[1] + R[2, 2] * axis[2]
+    r0, r1, r2 = target[0] - p[0], target[1] - p[1], target[2] - p[2]
+    f0, f1, f2 = a0, a1, a2  # the turning axis is the unprojected one
+    if horizontal:
+        a2 = 0.0
+        r2 = 0.0
+    a_norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    r_norm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    if a_norm < 1e-9:
+        return POINTING_VERTICAL_AXIS
+    if r_norm < 1e-9:
+        return POINTING_TARGET_AT_ORIGIN
+    u0, u1, u2 = a0 / a_norm, a1 / a_norm, a2 / a_norm
+    e0, e1, e2 = r0 / r_norm, r1 / r_norm, r2 / r_norm
+    sin_theta = math.sqrt(
+        (u1 * e2 - u2 * e1) ** 2 + (u2 * e0 - u0 * e2) ** 2 + (u0 * e1 - u1 * e0) ** 2
+    )
+    cos_theta = u0 * e0 + u1 * e1 + u2 * e2
+    theta = math.atan2(sin_theta, cos_theta)
+    n = J6.shape[1]
+    if theta < 1e-9:  # the minimum of a norm: zero Jacobian
+        for j in range(n):
+            J[0, j] = 0.0
+        return theta
+    if math.pi - theta < 1e-9:
+        return POINTING_OPPOSITE
+    tu0 = (e0 - cos_theta * u0) / sin_theta
+    tu1 = (e1 - cos_theta * u1) / sin_theta
+    tu2 = (e2 - cos_theta * u2) / sin_theta
+    c0 = (u0 - cos_theta * e0) / sin_theta / r_norm
+    c1 = (u1 - cos_theta * e1) / sin_theta / r_norm
+    c2 = (u2 - cos_theta * e2) / sin_theta / r_norm
+    c3 = (tu1 * f2 - tu2 * f1) / a_norm
+    c4 = (tu2 * f0 - tu0 * f2) / a_norm
+    c5 = (tu0 * f1 - tu1 * f0) / a_norm
+    for j in range(n):
+        J[0, j] = (
+            c0 * J6[0, j]
+            + c1 * J6[1, j]
+            + c2 * J6[2, j]
+            + c3 * J6[3, j]
+            + c4 * J6[4, j]
+            + c5 * J6[5, j]
+        )
+    return theta

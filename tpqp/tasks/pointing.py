@@ -27,6 +27,8 @@ from .vehicle import _check_norm_threshold
 
 __all__ = ["PointingTask", "CameraCenteringTask", "VehicleAlignmentTask"]
 
+_KERNELS = ("numba", "numpy")
+
 
 class PointingTask(InequalityTask):
     """Angle between a frame axis and the direction to a target, ``<= maximum``.
@@ -38,12 +40,17 @@ class PointingTask(InequalityTask):
         maximum: threshold [rad].
         band: activation band [rad], ``0 < band <= maximum``.
         horizontal: project axis and direction on the horizontal plane.
+        kernel: ``"numba"`` (default) computes the angle and its Jacobian in
+            one compiled call (:func:`tpqp.tasks._kernels.pointing`, compiled
+            or loaded from numba's cache on the first evaluation), but for
+            an angle within 1e-9 of pi; ``"numpy"`` in Python floats and
+            numpy, the reference the tests check it against.
         **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
 
     Raises:
-        TaskError: bad target or axis, ``band <= 0``, ``band > maximum``; at
-            evaluation, a target at the frame origin (or, horizontally, right
-            above or below it, or a vertical axis).
+        TaskError: bad target or axis, ``band <= 0``, ``band > maximum``, an
+            unknown ``kernel``; at evaluation, a target at the frame origin
+            (or, horizontally, right above or below it, or a vertical axis).
     """
 
     default_category = Category.PREREQUISITE
@@ -58,10 +65,17 @@ class PointingTask(InequalityTask):
         maximum: float = 0.1,
         band: float = 0.05,
         horizontal: bool = False,
+        kernel: str = "numba",
         **kwargs: Any,
     ) -> None:
         super().__init__(maximum=maximum, band=band, **kwargs)
         _check_norm_threshold(self, maximum, band)
+        if kernel not in _KERNELS:
+            raise TaskError(
+                f"{self._label()}: kernel must be one of {list(_KERNELS)}, got {kernel!r}"
+            )
+        self.kernel = kernel
+        self._compiled: Any = None
         axis_arr = check_vector(axis, "axis", self._label(), 3, error=TaskError)
         norm = float(np.linalg.norm(axis_arr))
         if norm < 1e-12:
@@ -85,6 +99,24 @@ class PointingTask(InequalityTask):
         self._check_rows(1)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if self.kernel == "numba":
+            kernel = self._compiled
+            if kernel is None:
+                from . import _kernels  # numba: on first use only
+
+                kernel = self._compiled = _kernels.pointing
+            R, p = robot.frame_pose(self._fid)
+            J6 = robot.frame_jacobian(self._fid)
+            J = np.empty((1, J6.shape[1]))
+            theta = kernel(R, p, J6, self.axis, self.target, self.horizontal, J)
+            if theta >= 0.0:
+                return np.array((theta,)), J
+            # a vertical axis or a target at the origin: the numpy path raises; an angle
+            # near pi: its general rule
+        return self._evaluate_numpy(robot)
+
+    def _evaluate_numpy(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_evaluate` in Python floats and numpy: the reference of the compiled kernel."""
         # 3-vectors in Python floats, one (6,) @ (6, n) product for the Jacobian:
         # with A = -[a x] J_w (adot = omega x a) and V = -J_v (rdot = -v), angle_between's
         # J = -(t_u . A) / |a| - (t_e . V) / |r| = [t_e / |r|, (t_u x a) / |a|] @ J6,
@@ -149,7 +181,8 @@ class CameraCenteringTask(PointingTask):
         band: activation band [rad].
         frame: camera frame (default: the robot's camera frame).
         axis: optical axis in the camera frame (default z, ROS optical frames).
-        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+        **kwargs: ``kernel`` (see :class:`PointingTask`), ``gain``,
+            ``max_rate`` [rad/s], ``category``, ``name``.
     """
 
     default_category = Category.PREREQUISITE
@@ -191,7 +224,8 @@ class VehicleAlignmentTask(PointingTask):
         band: activation band [rad].
         axis: vehicle axis to align (default x, forward).
         horizontal: project on the horizontal plane (default True).
-        **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
+        **kwargs: ``kernel`` (see :class:`PointingTask`), ``gain``,
+            ``max_rate`` [rad/s], ``category``, ``name``.
     """
 
     default_category = Category.OPTIONAL
