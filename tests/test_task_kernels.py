@@ -395,3 +395,30 @@ def test_pointing_kernel_raises_the_numpy_errors(robot):
             vertical.value(robot)
     with pytest.raises(TaskError, match="kernel must be one of"):
         tasks.VehicleAlignmentTask([1.0, 0.0, 0.0], kernel="C")
+
+
+def test_horizontal_attitude_kernel_matches_numpy(robot):
+    """400 attitudes: tilts from 1e-12 rad to upside down (the kernel leaves 0 and pi)."""
+    rng = np.random.default_rng(13)
+    compiled = tasks.HorizontalAttitudeTask()
+    reference = tasks.HorizontalAttitudeTask(kernel="numpy")
+    tilts = []
+    for k in range(400):
+        tilt = 10.0 ** rng.uniform(-12.0, 0.1)
+        direction = rng.uniform(-np.pi, np.pi)
+        roll, pitch = tilt * math.cos(direction), tilt * math.sin(direction)
+        if k % 5 == 0:  # near upside down
+            roll, pitch = math.copysign(np.pi - tilt, roll), 0.0
+        eta = np.r_[rng.uniform(-2, 2, 3), roll, pitch, rng.uniform(-np.pi, np.pi)]
+        robot.set_state(eta, rng.uniform(robot.joint_lower, robot.joint_upper))
+        x, J = compiled.value(robot), compiled.jacobian(robot)
+        x_ref, J_ref = reference.value(robot), reference.jacobian(robot)
+        np.testing.assert_array_equal(x, x_ref)  # the same float operations
+        scale = max(1.0, float(np.abs(J_ref).max()))
+        np.testing.assert_allclose(J, J_ref, rtol=0.0, atol=4e-16 * scale)
+        tilts.append(float(x_ref[0]))
+    tilts = np.array(tilts)
+    assert (tilts < 1e-9).sum() > 20 and ((tilts > 1e-9) & (tilts < 1e-6)).sum() > 50
+    assert (tilts > np.pi - 1e-6).sum() > 20
+    with pytest.raises(TaskError, match="kernel must be one of"):
+        tasks.HorizontalAttitudeTask(kernel="C")

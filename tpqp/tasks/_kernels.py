@@ -13,7 +13,13 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["manipulability_gradient", "pointing", "rows_valid", "stack_rows"]
+__all__ = [
+    "horizontal_attitude",
+    "manipulability_gradient",
+    "pointing",
+    "rows_valid",
+    "stack_rows",
+]
 
 
 @njit(cache=True)
@@ -328,4 +334,31 @@ def pointing(
             + c4 * J6[4, j]
             + c5 * J6[5, j]
         )
+    return theta
+
+
+@njit(cache=True)
+def horizontal_attitude(R: np.ndarray, J6: np.ndarray, J: np.ndarray) -> float:
+    """Angle between the frame's z axis and the world's, and its Jacobian.
+
+    The operations of ``HorizontalAttitudeTask._evaluate_numpy`` in the same
+    order but for the product ``n^T J_w`` (a loop here, BLAS there).
+
+    Args:
+        R: the vehicle's rotation, shape (3, 3).
+        J6: its Jacobian ``[J_v; J_w]``, shape (6, n).
+        J: output, shape (1, n): the angle's Jacobian.
+
+    Returns:
+        The angle [rad] (``J`` written), or -1 within 1e-9 of 0 or pi (no
+        unique axis: ``J`` not written, the caller takes the numpy path).
+    """
+    k0, k1, k2 = R[0, 2], R[1, 2], R[2, 2]
+    sin_theta = math.sqrt(k0 * k0 + k1 * k1)
+    theta = math.atan2(sin_theta, k2)
+    if theta < 1e-9 or math.pi - theta < 1e-9:
+        return -1.0
+    n0, n1 = -k1 / sin_theta, k0 / sin_theta
+    for j in range(J6.shape[1]):
+        J[0, j] = n0 * J6[3, j] + n1 * J6[4, j]
     return theta

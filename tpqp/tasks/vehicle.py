@@ -31,6 +31,7 @@ __all__ = [
 ]
 
 _WORLD_UP = np.array([0.0, 0.0, 1.0])
+_KERNELS = ("numba", "numpy")
 
 
 class _VehicleTask:
@@ -168,24 +169,54 @@ class HorizontalAttitudeTask(_VehicleTask, InequalityTask):
     Args:
         maximum: threshold ``th`` [rad].
         band: activation band [rad], ``0 < band <= maximum``.
+        kernel: ``"numba"`` (default) computes the angle and its Jacobian in
+            one compiled call (:func:`tpqp.tasks._kernels.horizontal_attitude`,
+            compiled or loaded from numba's cache on the first evaluation),
+            but within 1e-9 of 0 or pi; ``"numpy"`` in Python floats and
+            numpy, the reference the tests check it against.
         **kwargs: ``gain``, ``max_rate`` [rad/s], ``category``, ``name``.
 
     Raises:
-        TaskError: ``band <= 0``, ``maximum <= 0`` or ``band > maximum``.
+        TaskError: ``band <= 0``, ``maximum <= 0``, ``band > maximum`` or an
+            unknown ``kernel``.
     """
 
     default_category = Category.PREREQUISITE
     default_name = "horizontal attitude"
 
-    def __init__(self, maximum: float = 0.1, band: float = 0.05, **kwargs: Any) -> None:
+    def __init__(
+        self, maximum: float = 0.1, band: float = 0.05, *, kernel: str = "numba", **kwargs: Any
+    ) -> None:
         super().__init__(maximum=maximum, band=band, **kwargs)
         _check_norm_threshold(self, maximum, band)
+        if kernel not in _KERNELS:
+            raise TaskError(
+                f"{self._label()}: kernel must be one of {list(_KERNELS)}, got {kernel!r}"
+            )
+        self.kernel = kernel
+        self._compiled: Any = None
 
     def _bind(self, robot: Robot) -> None:
         self._bind_vehicle(robot)
         self._check_rows(1)
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if self.kernel == "numba":
+            kernel = self._compiled
+            if kernel is None:
+                from ._kernels import horizontal_attitude  # numba: on first use only
+
+                kernel = self._compiled = horizontal_attitude
+            R = robot.frame_pose(self._vehicle)[0]
+            J6 = robot.frame_jacobian(self._vehicle)
+            J = np.empty((1, J6.shape[1]))
+            theta = kernel(R, J6, J)
+            if theta >= 0.0:
+                return np.array((theta,)), J
+        return self._evaluate_numpy(robot)  # the reference, and the rule at 0 and pi
+
+    def _evaluate_numpy(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_evaluate` in Python floats and numpy: the reference of the compiled kernel."""
         R = robot.frame_pose(self._vehicle)[0]
         J_w = robot.frame_jacobian(self._vehicle)[3:]
         k0, k1, k2 = R[:, 2].tolist()  # k_b
