@@ -145,7 +145,10 @@ class VehicleHeadingTask(_VehicleTask, EqualityTask):
         self._columns = self._bind_vehicle(robot).angular_columns
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        phi, theta, psi = cast(VehicleRobot, robot).eta[3:].tolist()
+        # the attitude of eta, from the rotation itself: one Pinocchio call, without eta's
+        # position, stacking and copy
+        R = robot.frame_pose(self._vehicle)[0]
+        phi, theta, psi = so3().rpy.matrixToRpy(R).tolist()
         cos_theta = math.cos(theta)
         if abs(cos_theta) < 1e-6:
             raise TaskError(f"{self._label()}: yaw is undefined at pitch {theta!r} (+-pi/2)")
