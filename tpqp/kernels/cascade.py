@@ -42,7 +42,7 @@ from numba import njit, types
 
 from . import daqp_c as _daqp_c
 from . import quadprog_c as _quadprog_c
-from .daqp_c import certify_kkt as _certify_kkt
+from .daqp_c import kkt_residuals as _kkt_residuals
 from .daqp_c import make_settings as _daqp_settings
 from .daqp_c import make_workspace as _daqp_workspace
 from .daqp_c import solve_dense as _daqp_dense
@@ -169,7 +169,8 @@ def solver_settings(solver: str, profile: Any) -> np.ndarray:
     DAQP's ``DAQPSettings`` (:func:`tpqp.kernels.daqp_c.make_settings`) with
     the iteration limit of its Python adapter, a primal tolerance of 1e-12
     (the rows are scaled to norm 1 or less: a constraint DAQP leaves violated
-    by more than round-off costs a polish, see :func:`_on_bounds`) and no
+    by more than round-off costs a polish, see
+    :func:`tpqp.kernels.daqp_c.kkt_residuals`) and no
     proximal iterations (``eps_prox = 0``: a level QP is strictly convex, its
     ``epsilon ||z||^2`` term included, and an answer off by the proximal
     tolerance would fail the certificate and cost a polish); no time limit
@@ -211,32 +212,6 @@ def _active_set_qp(H, f, C, lo, hi, x0, act_tol, unbias, regularization, r):
 
 
 @njit(cache=True)
-def _on_bounds(C, lo, hi, x):
-    """Every row within round-off of its bounds, ``1e-12 (1 + ||C_i|| ||x||_inf) (1 + |b|)``.
-
-    The certificate's primal tolerance (the polish's, ``1e-9``) is meant for a
-    polished point, exact on its working set: a C solver's answer accepted
-    with a row ``1e-8`` past its bound leaves a held row by that much, and a
-    lower level gains its square root on a degenerate stack. A certified answer
-    must be as exact as a polished one; otherwise it is polished.
-    """
-    m, n = C.shape
-    x_inf = np.abs(x).max() if n else 0.0
-    for i in range(m):
-        v = 0.0
-        c = 0.0
-        for j in range(n):
-            v += C[i, j] * x[j]
-            c += C[i, j] * C[i, j]
-        t = 1e-12 * (1.0 + np.sqrt(c) * x_inf)
-        if np.isfinite(lo[i]) and lo[i] - v > t * (1.0 + abs(lo[i])):
-            return False
-        if np.isfinite(hi[i]) and v - hi[i] > t * (1.0 + abs(hi[i])):
-            return False
-    return True
-
-
-@njit(cache=True)
 def _working_guess(C, lo, hi, x, tol, start):
     """Guess a working set at ``x``: the rows within ``tol`` of a bound, independent ones.
 
@@ -254,17 +229,40 @@ def _working_guess(C, lo, hi, x, tol, start):
     returns ``(tight, rank)``: the number of tight rows (equality rows
     included) and the rank of the tight rows.
     """
+    tight, rank, _t, _r, _e = _guess_rows(C, lo, hi, x, tol, start, np.int64(0))
+    return tight, rank
+
+
+@njit(cache=True)
+def _guess_rows(C, lo, hi, x, tol, start, split):
+    """:func:`_working_guess`, and its counts over the inequality rows before ``split``.
+
+    Returns ``(tight, rank, tight_before, rank_before, equalities)``: those of
+    :func:`_working_guess`, the tight rows and their rank when the rows before
+    ``split`` have been taken (the equality rows, taken first, included) and
+    the number of equality rows. With no equality rows, the counts before
+    ``split`` are those of :func:`_working_guess` on the rows ``C[:split]``
+    alone, and on ``C[:split, :r]`` when those rows are zero past column ``r``
+    (the held rows of a level QP, in ``z``): the same sums, the same
+    Gram-Schmidt, one pass for the warm start and the vertex test.
+    """
     m, n = C.shape
     basis = np.zeros((min(m, n), n))
     rank = 0
     tight = 0
+    tight_before = 0
+    rank_before = 0
+    equalities = 0
     v = np.zeros(n)
     for sweep in range(2):  # the equality rows first, then the tight inequality rows
         for i in range(m):
+            if sweep == 1 and i == split:
+                tight_before, rank_before = tight, rank
             side = 0
             if lo[i] == hi[i]:
                 if sweep == 0:
                     side = 2
+                    equalities += 1
             elif sweep == 1:
                 cx = 0.0
                 for j in range(n):
@@ -302,7 +300,9 @@ def _working_guess(C, lo, hi, x, tol, start):
             rank += 1
             if side != 2:
                 start[i] = side
-    return tight, rank
+    if split >= m:
+        tight_before, rank_before = tight, rank
+    return tight, rank, tight_before, rank_before, equalities
 
 
 @njit(cache=True)
@@ -328,7 +328,8 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     next call on the same rows, a proximal round, starts from the answer it
     rounds; after a rejected one it is cleared. A warm start changes the
     iterations, not what is accepted: the KKT certificate and
-    :func:`_on_bounds` decide as on a cold start.
+    the round-off test of :func:`tpqp.kernels.daqp_c.kkt_residuals` decide as on a
+    cold start.
 
     Returns ``(x, outcome, solver_iterations, polish_iterations, active,
     exitflag, seconds)``; ``seconds`` is the time inside the C call only.
@@ -360,7 +361,8 @@ def _external_answer(solver, H, f, C, lo, hi, x0, act_tol, settings, work):
     for j in range(x.shape[0]):
         if not np.isfinite(x[j]):
             return x0, OUTCOME_SOLVER_FAILED, iters, 0, 0, exitflag, seconds
-    if _certify_kkt(H, f, C, lo, hi, x, lam)[0] and _on_bounds(C, lo, hi, x):
+    passed, _s, _p, _d, exact = _kkt_residuals(H, f, C, lo, hi, x, lam)
+    if passed and exact:
         active = 0
         for i in range(lam.shape[0]):
             if lam[i] != 0.0:
@@ -563,14 +565,17 @@ def run_cascade(
             # from that vertex decides in a few iterations
             level_solver = solver
             if solver != SOLVER_ACTIVE_SET:  # the active set needs neither guess nor test
-                tight, guess_rank = _working_guess(C, lo_q, hi_q, x0, act_tol, guess)
+                tight, guess_rank, held_tight, held_rank, equalities = _guess_rows(
+                    C, lo_q, hi_q, x0, act_tol, guess, np.int64(nc)
+                )
                 guess_rows[0] = C.shape[0]
                 vertex = guess_rank == nx and tight > nx
                 if not vertex and nc > r > 0:
-                    held_tight, held_rank = _working_guess(
-                        np.ascontiguousarray(C[:nc, :r]), lo_q[:nc], hi_q[:nc], x0[:r],
-                        act_tol, pin,
-                    )  # fmt: skip
+                    if equalities > 0:  # taken before the held rows: count those alone
+                        held_tight, held_rank = _working_guess(
+                            np.ascontiguousarray(C[:nc, :r]), lo_q[:nc], hi_q[:nc], x0[:r],
+                            act_tol, pin,
+                        )  # fmt: skip
                     vertex = held_rank == r and held_tight > r
                 if vertex:
                     level_solver = SOLVER_ACTIVE_SET

@@ -92,6 +92,7 @@ __all__ = [
     "SENSE_EQUALITY",
     "VERIFIED_VERSIONS",
     "certify_kkt",
+    "kkt_residuals",
     "make_settings",
     "make_workspace",
     "profile_settings",
@@ -536,6 +537,27 @@ def certify_kkt(H, f, C, lo, hi, x, lam):
         tolerance (0 when none) and the largest multiplier beyond ``t_d`` on a
         row that is not at the matching bound (0 when none).
     """
+    passed, stationarity, primal, dual, _exact = kkt_residuals(H, f, C, lo, hi, x, lam)
+    return passed, stationarity, primal, dual
+
+
+@njit(cache=True)
+def kkt_residuals(H, f, C, lo, hi, x, lam):
+    """:func:`certify_kkt` and whether every row is within round-off of its bounds.
+
+    One pass over ``C`` for both. The round-off test: every row satisfies its
+    bounds within ``1e-12 (1 + ||C_i|| ||x||_inf) (1 + |b|)``. The
+    certificate's primal tolerance (the polish's, ``1e-9``) is meant for a
+    polished point, exact on its working set: a C solver's answer accepted
+    with a row ``1e-8`` past its bound leaves a held row by that much, and a
+    lower level gains its square root on a degenerate stack. So the cascade
+    accepts an answer whose multipliers pass the certificate only when it is
+    that exact too (otherwise it polishes it).
+
+    Returns:
+        ``(passed, stationarity, primal, dual, exact)``: those of
+        :func:`certify_kkt`, and whether the round-off test holds.
+    """
     n = H.shape[0]
     m = C.shape[0]
     x_inf = 0.0
@@ -555,6 +577,7 @@ def certify_kkt(H, f, C, lo, hi, x, lam):
     primal = 0.0
     dual = 0.0
     finite = True
+    exact = True
     for i in range(m):
         li = lam[i]
         if not np.isfinite(li):
@@ -566,17 +589,23 @@ def certify_kkt(H, f, C, lo, hi, x, lam):
             cx += c * x[j]
             cn += c * c
             grad[j] += c * li
-        scale = 1e-9 * (1.0 + np.sqrt(cn) * (1.0 + x_inf))
+        norm = np.sqrt(cn)
+        scale = 1e-9 * (1.0 + norm * (1.0 + x_inf))
+        tight = 1e-12 * (1.0 + norm * x_inf)
         at_lo = False
         at_hi = False
         if lo[i] > -np.inf:
             t = scale * (1.0 + abs(lo[i]))
             primal = max(primal, lo[i] - cx - t)
             at_lo = cx - lo[i] <= t
+            if np.isfinite(lo[i]) and lo[i] - cx > tight * (1.0 + abs(lo[i])):
+                exact = False
         if hi[i] < np.inf:
             t = scale * (1.0 + abs(hi[i]))
             primal = max(primal, cx - hi[i] - t)
             at_hi = hi[i] - cx <= t
+            if np.isfinite(hi[i]) and cx - hi[i] > tight * (1.0 + abs(hi[i])):
+                exact = False
         if not np.isfinite(cx):
             finite = False
         if lo[i] == hi[i]:
@@ -591,4 +620,4 @@ def certify_kkt(H, f, C, lo, hi, x, lam):
             finite = False
         stationarity = max(stationarity, abs(grad[j]))
     passed = finite and stationarity <= t_d and primal <= 0.0 and dual <= 0.0
-    return passed, stationarity, primal, dual
+    return passed, stationarity, primal, dual, exact

@@ -67,39 +67,46 @@ PATH_QP = 5
 
 
 @njit(cache=True)
-def _row_norms(J):
-    """Euclidean norm of every row, scaled by its largest entry first (no overflow)."""
-    m, n = J.shape
-    out = np.zeros(m)
+def _times(A, B):
+    """``A @ B`` for the small matrices of a level (loops: no BLAS call per product)."""
+    m, p = A.shape
+    q = B.shape[1]
+    out = np.zeros((m, q))
     for i in range(m):
-        big = 0.0
-        for j in range(n):
-            big = max(big, abs(J[i, j]))
-        if big > 0.0:
-            s = 0.0
-            for j in range(n):
-                v = J[i, j] / big
-                s += v * v
-            out[i] = big * np.sqrt(s)
+        for k in range(p):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(q):
+                    out[i, j] += a * B[k, j]
     return out
 
 
 @njit(cache=True)
-def _frobenius(J):
-    """``||J||_F`` scaled by the largest entry first (no overflow)."""
-    big = 0.0
-    m, n = J.shape
+def _times_vector(A, x):
+    """``A @ x`` for the small matrices of a level (a loop: no BLAS call)."""
+    m, p = A.shape
+    out = np.zeros(m)
     for i in range(m):
-        for j in range(n):
-            big = max(big, abs(J[i, j]))
-    if big == 0.0 or not np.isfinite(big):
-        return big
-    s = 0.0
-    for i in range(m):
-        for j in range(n):
-            v = J[i, j] / big
-            s += v * v
-    return big * np.sqrt(s)
+        s = 0.0
+        for k in range(p):
+            s += A[i, k] * x[k]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def _null_basis(Z, Vt, rank):
+    """``Z @ Vt[rank:].T``: the free subspace left when the rows of ``Vt[:rank]`` are fixed."""
+    n, r = Z.shape
+    q = Vt.shape[0] - rank
+    out = np.zeros((n, q))
+    for i in range(n):
+        for j in range(q):
+            s = 0.0
+            for k in range(r):
+                s += Z[i, k] * Vt[rank + j, k]
+            out[i, j] = s
+    return out
 
 
 @njit(cache=True)
@@ -118,30 +125,32 @@ def _held_holds(G, hlo, hhi, nh, y, slack):
 @njit(cache=True)
 def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
     """Held rows in ``z``: ``lo - G y <= (G Z) z <= hi - G y``, constant rows dropped."""
-    Gh = np.ascontiguousarray(G[:nh])
-    C = Gh @ Z
-    Gy = Gh @ y
-    r = Z.shape[1]
-    keep = np.zeros(nh, dtype=np.bool_)
+    n, r = Z.shape
+    C = np.zeros((nh, r))
+    lo = np.zeros(nh)
+    hi = np.zeros(nh)
     count = 0
-    for i in range(nh):
+    for i in range(nh):  # row i of G Z into row `count`, kept if it is not constant
+        gy = 0.0
+        for k in range(n):
+            g = G[i, k]
+            gy += g * y[k]
+            if g != 0.0:  # box rows: one entry
+                for j in range(r):
+                    C[count, j] += g * Z[k, j]
         s = 0.0
         for j in range(r):
-            s += C[i, j] * C[i, j]
+            s += C[count, j] * C[count, j]
         if s > row_tol * row_tol:
-            keep[i] = True
+            lo[count] = hlo[i] - gy
+            hi[count] = hhi[i] - gy
             count += 1
-    Ck = np.zeros((count, r))
-    lo = np.zeros(count)
-    hi = np.zeros(count)
-    q = 0
-    for i in range(nh):
-        if keep[i]:
-            Ck[q] = C[i]
-            lo[q] = hlo[i] - Gy[i]
-            hi[q] = hhi[i] - Gy[i]
-            q += 1
-    return Ck, lo, hi
+        else:
+            for j in range(r):
+                C[count, j] = 0.0
+    if count == nh:
+        return C, lo, hi
+    return np.ascontiguousarray(C[:count]), lo[:count].copy(), hi[:count].copy()
 
 
 #: ``held_holds(G, hlo, hhi, nh, y, slack)``: every held row holds at ``y`` within ``slack``
@@ -199,48 +208,54 @@ def prepare_level(
     """
     m_all, n = J.shape
     r = Z.shape[1]
-    # --- the rows that constrain anything (activation > 0, a finite bound) -----
+    # --- the rows that constrain anything (activation > 0, a finite bound), their
+    # norms, and how many are equalities: one pass -----------------------------------
     m = 0
+    me = 0
     for i in range(m_all):
         if activation[i] > 0.0 and (np.isfinite(lower[i]) or np.isfinite(upper[i])):
             m += 1
-    Jl = np.zeros((m, n))
-    lo = np.zeros(m)
-    hi = np.zeros(m)
-    a = np.zeros(m)
-    q = 0
-    for i in range(m_all):
-        if activation[i] > 0.0 and (np.isfinite(lower[i]) or np.isfinite(upper[i])):
-            Jl[q] = J[i]
-            lo[q] = lower[i]
-            hi[q] = upper[i]
-            a[q] = activation[i]
-            q += 1
     empty2 = np.zeros((0, 0))
     empty1 = np.zeros(0)
     if m == 0:
         return (PATH_EMPTY, 0, 0.0, empty2, np.zeros((0, n)), empty1, np.zeros((0, n)),
                 empty1, empty1, y, empty2, empty1, empty2, empty1, empty1, empty1, 0)  # fmt: skip
-    # --- scaled: a hard level row by row, a soft one by its largest row norm ---
-    norms = _row_norms(Jl)
-    if hard:
-        for i in range(m):
-            if norms[i] > 0.0:
+    rows = np.zeros(m, dtype=np.int64)
+    norms = np.zeros(m)
+    q = 0
+    biggest = 0.0
+    for i in range(m_all):
+        if activation[i] > 0.0 and (np.isfinite(lower[i]) or np.isfinite(upper[i])):
+            rows[q] = i
+            big = 0.0
+            for j in range(n):
+                big = max(big, abs(J[i, j]))
+            s = 0.0
+            if 1e-100 < big < 1e100:  # no overflow, no underflow that matters: no division
                 for j in range(n):
-                    Jl[i, j] = Jl[i, j] / norms[i]
-                lo[i] = lo[i] / norms[i]
-                hi[i] = hi[i] / norms[i]
-    else:
-        biggest = norms.max()
-        if biggest > 0.0 and biggest != 1.0:
-            Jl /= biggest
-            lo /= biggest
-            hi /= biggest
-    row_tol = rtol * _frobenius(Jl)
-    # --- equality and inequality rows ---------------------------------------------
-    me = 0
+                    s += J[i, j] * J[i, j]
+                norms[q] = np.sqrt(s)
+            elif big > 0.0:  # scaled by the largest entry first
+                for j in range(n):
+                    v = J[i, j] / big
+                    s += v * v
+                norms[q] = big * np.sqrt(s)
+            biggest = max(biggest, norms[q])
+            q += 1
+    # --- scaled: a hard level row by row, a soft one by its largest row norm ---
+    # (each row's divisor; 1 leaves a row as it is)
     for i in range(m):
-        if lo[i] == hi[i]:
+        if hard:
+            if not norms[i] > 0.0:
+                norms[i] = 1.0
+        else:
+            norms[i] = biggest if biggest > 0.0 else 1.0
+    for i in range(m):
+        d = norms[i]
+        if d != 1.0:
+            if lower[rows[i]] / d == upper[rows[i]] / d:
+                me += 1
+        elif lower[rows[i]] == upper[rows[i]]:
             me += 1
     mi = m - me
     Je = np.zeros((me, n))
@@ -253,19 +268,38 @@ def prepare_level(
     qe = 0
     qi = 0
     for i in range(m):
-        if lo[i] == hi[i]:
-            Je[qe] = Jl[i]
-            be[qe] = lo[i]
-            we[qe] = a[i]
+        src = rows[i]
+        d = norms[i]
+        lo_i = lower[src]
+        hi_i = upper[src]
+        if d != 1.0:
+            lo_i = lo_i / d
+            hi_i = hi_i / d
+        if lo_i == hi_i:
+            for j in range(n):
+                Je[qe, j] = J[src, j] / d if d != 1.0 else J[src, j]
+            be[qe] = lo_i
+            we[qe] = activation[src]
             qe += 1
         else:
-            Ji[qi] = Jl[i]
-            li[qi] = lo[i]
-            ui[qi] = hi[i]
-            wi[qi] = a[i]
+            for j in range(n):
+                Ji[qi, j] = J[src, j] / d if d != 1.0 else J[src, j]
+            li[qi] = lo_i
+            ui[qi] = hi_i
+            wi[qi] = activation[src]
             qi += 1
-    Aw = Je @ Z
-    bw = be - Je @ y
+    # rtol times ||J||_F of the scaled rows: the largest row norm is 1 (or the rows
+    # are 0), so their squares neither overflow nor all underflow
+    s = 0.0
+    for i in range(me):
+        for j in range(n):
+            s += Je[i, j] * Je[i, j]
+    for i in range(mi):
+        for j in range(n):
+            s += Ji[i, j] * Ji[i, j]
+    row_tol = rtol * np.sqrt(s)
+    Aw = _times(Je, Z)
+    bw = be - _times_vector(Je, y)
     if weighted:
         for i in range(me):
             for j in range(r):
@@ -273,29 +307,38 @@ def prepare_level(
             bw[i] *= we[i]
     # --- SVD of the (weighted) equality rows in the free subspace ------------------
     rank = 0
-    Vt = np.eye(r)
-    U = np.zeros((me, me))
-    s = np.zeros(0)
+    Vt = empty2
+    U = empty2
+    sv = empty1
     if me > 0 and r > 0:
-        Uf, s, Vtf = np.linalg.svd(Aw, full_matrices=True)
+        Uf, sv, Vtf = np.linalg.svd(Aw, full_matrices=True)
         U, Vt = np.ascontiguousarray(Uf), np.ascontiguousarray(Vtf)
-        for j in range(s.shape[0]):
-            if s[j] > row_tol:
+        for j in range(sv.shape[0]):
+            if sv[j] > row_tol:
                 rank += 1
     # --- closed forms ---------------------------------------------------------------
     path = PATH_QP
     y_new = y
     if mi == 0 and r > 0:
-        coef = (np.ascontiguousarray(U[:, :rank]).T @ bw) / s[:rank]
-        candidate = y + Z @ (np.ascontiguousarray(Vt[:rank]).T @ coef)
+        z = np.zeros(r)  # V_rank diag(1/s) U_rank' b_w
+        for k in range(rank):
+            c = 0.0
+            for i in range(me):
+                c += U[i, k] * bw[i]
+            c /= sv[k]
+            for j in range(r):
+                z[j] += Vt[k, j] * c
+        candidate = y + _times_vector(Z, z)
         if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
             y_new = candidate
             path = PATH_CLOSED
     elif me == 0:
-        Jy = Ji @ y
         inside = True
         for i in range(mi):
-            if not (Jy[i] >= li[i] and Jy[i] <= ui[i]):
+            v = 0.0
+            for j in range(n):
+                v += Ji[i, j] * y[j]
+            if not (v >= li[i] and v <= ui[i]):
                 inside = False
                 break
         if inside:
@@ -305,30 +348,49 @@ def prepare_level(
     if path != PATH_QP:
         return (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, empty2, empty1,
                 empty2, empty1, empty1, empty1, 0)  # fmt: skip
-    # --- the level QP in x = [z; w_I] -------------------------------------------------
+    # --- the level QP in x = [z; w_I]: H, f, then the held rows and this level's
+    # inequality rows written straight into C ----------------------------------------
     nx = r + mi
     H = np.zeros((nx, nx))
-    Hz = Aw.T @ Aw
+    f = np.zeros(nx)
     for j in range(r):
-        Hz[j, j] += regularization
-    H[:r, :r] = Hz
+        for k in range(j, r):
+            v = 0.0
+            for i in range(me):
+                v += Aw[i, j] * Aw[i, k]
+            H[j, k] = v
+            H[k, j] = v
+        H[j, j] += regularization
+        v = 0.0
+        for i in range(me):
+            v += Aw[i, j] * bw[i]
+        f[j] = -v
     for i in range(mi):
         H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weighted else 1.0
-    f = np.zeros(nx)
-    f[:r] = -(Aw.T @ bw)
     Ch, hl, hh = _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)
     nc = Ch.shape[0]
     C = np.zeros((nc + mi, nx))
-    C[:nc, :r] = Ch
-    Jy = Ji @ y
-    C[nc:, :r] = Ji @ Z
-    for i in range(mi):
-        C[nc + i, r + i] = -1.0
-    lo_q = np.concatenate((hl, li - Jy))
-    hi_q = np.concatenate((hh, ui - Jy))
+    lo_q = np.zeros(nc + mi)
+    hi_q = np.zeros(nc + mi)
     x0 = np.zeros(nx)
-    for i in range(mi):  # z = 0 with the rows' current slack: feasible
-        x0[r + i] = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+    for i in range(nc):
+        for j in range(r):
+            C[i, j] = Ch[i, j]
+        lo_q[i] = hl[i]
+        hi_q[i] = hh[i]
+    for i in range(mi):
+        row = nc + i
+        jy = 0.0
+        for k in range(n):
+            a = Ji[i, k]
+            jy += a * y[k]
+            if a != 0.0:
+                for j in range(r):
+                    C[row, j] += a * Z[k, j]
+        C[row, r + i] = -1.0
+        lo_q[row] = li[i] - jy
+        hi_q[row] = ui[i] - jy
+        x0[r + i] = jy - min(max(jy, li[i]), ui[i])  # z = 0 with the row's slack: feasible
     return (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y, H, f, C, lo_q, hi_q, x0, nc)
 
 
@@ -353,37 +415,44 @@ def fix_level(
     """
     n = y_new.shape[0]
     if rank > 0:
-        Z = Z @ np.ascontiguousarray(Vt[rank:]).T
+        Z = _null_basis(Z, Vt, rank)
     mi = Ji.shape[0]
     slack = 0.0
     if mi > 0:
-        Jy = Ji @ y_new
-        ymax = np.abs(y_new).max() if n else 0.0
+        ymax = 0.0
+        for j in range(n):
+            ymax = max(ymax, abs(y_new[j]))
         violated = np.zeros(mi, dtype=np.bool_)
         nv = 0
         for i in range(mi):
-            w = Jy[i] - min(max(Jy[i], li[i]), ui[i])
+            jy = 0.0
+            norm1 = 0.0
+            for j in range(n):
+                jy += Ji[i, j] * y_new[j]
+                norm1 += abs(Ji[i, j])
+            w = jy - min(max(jy, li[i]), ui[i])
             slack += w * w
             if exact:
-                threshold = 1e-9 * (1.0 + np.abs(Ji[i]).sum() * ymax)
+                threshold = 1e-9 * (1.0 + norm1 * ymax)
             else:
                 threshold = fix_threshold
             if abs(w) > threshold:
                 violated[i] = True
                 nv += 1
-        if nv > 0 and Z.shape[1] > 0:
+        r = Z.shape[1]
+        if nv > 0 and r > 0:
             Jv = np.zeros((nv, n))
             q = 0
             for i in range(mi):
                 if violated[i]:
                     Jv[q] = Ji[i]
                     q += 1
-            _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
+            _u, sv, Vtv = np.linalg.svd(_times(Jv, Z), full_matrices=True)
             rv = 0
             for j in range(sv.shape[0]):
                 if sv[j] > row_tol:
                     rv += 1
-            Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
+            Z = _null_basis(Z, np.ascontiguousarray(Vtv), rv)
         for i in range(mi):
             if not violated[i]:
                 G[nh] = Ji[i]
@@ -391,9 +460,12 @@ def fix_level(
                 hhi[nh] = ui[i] + hold_margin
                 nh += 1
     residual = 0.0
-    if Je.shape[0] > 0:
-        e = Je @ y_new - be
-        residual = (e * e).sum()
+    for i in range(Je.shape[0]):
+        e = 0.0
+        for j in range(n):
+            e += Je[i, j] * y_new[j]
+        e -= be[i]
+        residual += e * e
     return np.ascontiguousarray(Z), nh, max(np.sqrt(slack), np.sqrt(residual))
 
 
