@@ -1,14 +1,13 @@
-"""The loops of the compiled level glue against independent numpy computations.
+"""The one-pass steps of the compiled level glue against independent numpy computations.
 
-``tpqp/kernels/steps.py`` computes a level's small products with loops instead
-of a BLAS call per product (``_times``, ``_times_vector``, ``_null_basis``,
-the held rows in ``z``), its row norms without a division per entry where
-nothing can overflow, and ``tpqp/kernels/cascade.py`` takes the warm start
-and the held rows' degenerate-vertex test from one Gram-Schmidt pass
-(``_guess_rows``); ``tpqp/kernels/daqp_c.py`` checks the KKT certificate and
-the round-off test of a C solver's answer in one pass (``kkt_residuals``).
-Each is compared here with numpy (or the separate calls it replaces) on
-random, sparse, degenerate and badly scaled inputs.
+``tpqp/kernels/steps.py`` drops the held rows that ``Z`` makes constant in
+place in ``G Z``, computes a level's row norms without a division
+per entry where nothing can overflow, and ``tpqp/kernels/cascade.py`` takes
+the warm start and the held rows' degenerate-vertex test from one
+Gram-Schmidt pass (``_guess_rows``); ``tpqp/kernels/daqp_c.py`` checks the
+KKT certificate and the round-off test of a C solver's answer in one pass
+(``kkt_residuals``). Each is compared here with numpy (or the separate calls
+it replaces) on random, sparse, degenerate and badly scaled inputs.
 """
 
 from __future__ import annotations
@@ -39,36 +38,6 @@ def sparse_matrix(rng: np.random.Generator, m: int, n: int) -> np.ndarray:
     if m:
         A[rng.random(m) < 0.2] = 0.0
     return A
-
-
-def test_products_match_numpy() -> None:
-    rng = np.random.default_rng(1)
-    for _ in range(1500):
-        m, p, q = (int(v) for v in rng.integers(0, 9, 3))
-        A = sparse_matrix(rng, m, p) * 10.0 ** rng.uniform(-6, 6)
-        B = rng.standard_normal((p, q))
-        x = rng.standard_normal(p)
-        big = 1.0 + np.abs(A).max(initial=0.0) * (1.0 + np.abs(B).max(initial=0.0)) * max(p, 1)
-        np.testing.assert_allclose(steps._times(A, B), A @ B, rtol=0, atol=1e-15 * big)
-        bigx = 1.0 + np.abs(A).max(initial=0.0) * (1.0 + np.abs(x).max(initial=0.0)) * max(p, 1)
-        np.testing.assert_allclose(steps._times_vector(A, x), A @ x, rtol=0, atol=1e-15 * bigx)
-
-
-def test_null_basis_is_z_times_the_trailing_singular_vectors() -> None:
-    rng = np.random.default_rng(2)
-    for _ in range(1500):
-        n = int(rng.integers(1, 14))
-        r = int(rng.integers(1, n + 1))
-        Z = np.ascontiguousarray(np.linalg.qr(rng.standard_normal((n, n)))[0][:, :r])
-        rows = sparse_matrix(rng, int(rng.integers(1, r + 2)), r)
-        Vt = np.linalg.svd(rows, full_matrices=True)[2]
-        rank = int(rng.integers(0, r + 1))
-        got = steps._null_basis(Z, np.ascontiguousarray(Vt), rank)
-        assert got.shape == (n, r - rank)
-        np.testing.assert_allclose(got, Z @ Vt[rank:].T, rtol=0, atol=1e-14)
-        # an orthonormal basis of the part of Z's span orthogonal to Z Vt[:rank]^T
-        np.testing.assert_allclose(got.T @ got, np.eye(r - rank), rtol=0, atol=1e-13)
-        np.testing.assert_allclose(got.T @ (Z @ Vt[:rank].T), 0.0, rtol=0, atol=1e-13)
 
 
 def test_held_rows_in_subspace_match_numpy_with_rows_dropped() -> None:

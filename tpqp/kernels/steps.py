@@ -67,49 +67,6 @@ PATH_QP = 5
 
 
 @njit(cache=True)
-def _times(A, B):
-    """``A @ B`` for the small matrices of a level (loops: no BLAS call per product)."""
-    m, p = A.shape
-    q = B.shape[1]
-    out = np.zeros((m, q))
-    for i in range(m):
-        for k in range(p):
-            a = A[i, k]
-            if a != 0.0:
-                for j in range(q):
-                    out[i, j] += a * B[k, j]
-    return out
-
-
-@njit(cache=True)
-def _times_vector(A, x):
-    """``A @ x`` for the small matrices of a level (a loop: no BLAS call)."""
-    m, p = A.shape
-    out = np.zeros(m)
-    for i in range(m):
-        s = 0.0
-        for k in range(p):
-            s += A[i, k] * x[k]
-        out[i] = s
-    return out
-
-
-@njit(cache=True)
-def _null_basis(Z, Vt, rank):
-    """``Z @ Vt[rank:].T``: the free subspace left when the rows of ``Vt[:rank]`` are fixed."""
-    n, r = Z.shape
-    q = Vt.shape[0] - rank
-    out = np.zeros((n, q))
-    for i in range(n):
-        for j in range(q):
-            s = 0.0
-            for k in range(r):
-                s += Z[i, k] * Vt[rank + j, k]
-            out[i, j] = s
-    return out
-
-
-@njit(cache=True)
 def _held_holds(G, hlo, hhi, nh, y, slack):
     """Every held row holds at ``y`` within ``slack``."""
     n = y.shape[0]
@@ -126,28 +83,24 @@ def _held_holds(G, hlo, hhi, nh, y, slack):
 def _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol):
     """Held rows in ``z``: ``lo - G y <= (G Z) z <= hi - G y``, constant rows dropped."""
     n, r = Z.shape
-    C = np.zeros((nh, r))
+    C = np.ascontiguousarray(G[:nh]) @ Z
     lo = np.zeros(nh)
     hi = np.zeros(nh)
     count = 0
-    for i in range(nh):  # row i of G Z into row `count`, kept if it is not constant
+    for i in range(nh):  # row i of G Z moved to row `count`, kept if it is not constant
         gy = 0.0
         for k in range(n):
-            g = G[i, k]
-            gy += g * y[k]
-            if g != 0.0:  # box rows: one entry
-                for j in range(r):
-                    C[count, j] += g * Z[k, j]
+            gy += G[i, k] * y[k]
         s = 0.0
         for j in range(r):
-            s += C[count, j] * C[count, j]
+            s += C[i, j] * C[i, j]
         if s > row_tol * row_tol:
+            if count < i:
+                for j in range(r):
+                    C[count, j] = C[i, j]
             lo[count] = hlo[i] - gy
             hi[count] = hhi[i] - gy
             count += 1
-        else:
-            for j in range(r):
-                C[count, j] = 0.0
     if count == nh:
         return C, lo, hi
     return np.ascontiguousarray(C[:count]), lo[:count].copy(), hi[:count].copy()
@@ -298,8 +251,8 @@ def prepare_level(
         for j in range(n):
             s += Ji[i, j] * Ji[i, j]
     row_tol = rtol * np.sqrt(s)
-    Aw = _times(Je, Z)
-    bw = be - _times_vector(Je, y)
+    Aw = Je @ Z  # BLAS: the dense products of a level are faster there than in loops
+    bw = be - Je @ y
     if weighted:
         for i in range(me):
             for j in range(r):
@@ -328,7 +281,7 @@ def prepare_level(
             c /= sv[k]
             for j in range(r):
                 z[j] += Vt[k, j] * c
-        candidate = y + _times_vector(Z, z)
+        candidate = y + Z @ z
         if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
             y_new = candidate
             path = PATH_CLOSED
@@ -348,8 +301,7 @@ def prepare_level(
     if path != PATH_QP:
         return (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, empty2, empty1,
                 empty2, empty1, empty1, empty1, 0)  # fmt: skip
-    # --- the level QP in x = [z; w_I]: H, f, then the held rows and this level's
-    # inequality rows written straight into C ----------------------------------------
+    # --- the level QP in x = [z; w_I] -------------------------------------------------
     nx = r + mi
     H = np.zeros((nx, nx))
     f = np.zeros(nx)
@@ -378,15 +330,14 @@ def prepare_level(
             C[i, j] = Ch[i, j]
         lo_q[i] = hl[i]
         hi_q[i] = hh[i]
+    JiZ = Ji @ Z
     for i in range(mi):
         row = nc + i
         jy = 0.0
         for k in range(n):
-            a = Ji[i, k]
-            jy += a * y[k]
-            if a != 0.0:
-                for j in range(r):
-                    C[row, j] += a * Z[k, j]
+            jy += Ji[i, k] * y[k]
+        for j in range(r):
+            C[row, j] = JiZ[i, j]
         C[row, r + i] = -1.0
         lo_q[row] = li[i] - jy
         hi_q[row] = ui[i] - jy
@@ -415,7 +366,7 @@ def fix_level(
     """
     n = y_new.shape[0]
     if rank > 0:
-        Z = _null_basis(Z, Vt, rank)
+        Z = Z @ np.ascontiguousarray(Vt[rank:]).T
     mi = Ji.shape[0]
     slack = 0.0
     if mi > 0:
@@ -447,12 +398,12 @@ def fix_level(
                 if violated[i]:
                     Jv[q] = Ji[i]
                     q += 1
-            _u, sv, Vtv = np.linalg.svd(_times(Jv, Z), full_matrices=True)
+            _u, sv, Vtv = np.linalg.svd(Jv @ Z, full_matrices=True)
             rv = 0
             for j in range(sv.shape[0]):
                 if sv[j] > row_tol:
                     rv += 1
-            Z = _null_basis(Z, np.ascontiguousarray(Vtv), rv)
+            Z = Z @ np.ascontiguousarray(Vtv[rv:]).T
         for i in range(mi):
             if not violated[i]:
                 G[nh] = Ji[i]
