@@ -437,19 +437,28 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     g = c * e[i]
                     h = c * p
                     ei = e[i]
+                    di = d[i]
                     if 1e-150 < max(abs(p), abs(ei)) < 1e150:  # no over- or underflow
-                        r = np.sqrt(p * p + ei * ei)
+                        # the next p = c d_i - s g = (p d_i - e_i g) / r, and
+                        # 1 / r = sqrt(x) / x: the square root and the
+                        # division run side by side, not one after the other
+                        # (the sweep is a chain of these rotations, its time
+                        # their latency)
+                        x = p * p + ei * ei
+                        num = p * di - ei * g
+                        r = np.sqrt(x)
+                        inv = 1.0 / x
                         e[i + 1] = s * r
-                        rinv = 1.0 / r  # one division on the iteration's critical path
-                        s = ei * rinv
-                        c = p * rinv
+                        s = (ei * inv) * r
+                        c = (p * inv) * r
+                        p = (num * inv) * r
                     else:
                         r = np.hypot(p, ei)
                         e[i + 1] = s * r
                         s = ei / r
                         c = p / r
-                    p = c * d[i] - s * g
-                    d[i + 1] = h + s * (c * g + s * d[i])
+                        p = c * di - s * g
+                    d[i + 1] = h + s * (c * g + s * di)
                     for k in range(n):
                         h = Z[i + 1, k]
                         Z[i + 1, k] = s * Z[i, k] + c * h
