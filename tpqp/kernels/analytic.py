@@ -49,6 +49,11 @@ __all__ = ["tp_cascade", "icat_cascade", "split_output", "FORM_EXACT", "FORM_DLS
 FORM_EXACT, FORM_DLS, FORM_SVD = 0, 1, 2
 
 _EPS = np.finfo(np.float64).eps
+#: Every kernel here lets LLVM fuse ``a * b + c`` into one FMA (one
+#: rounding instead of two; no other fast-math liberty: no reassociation, and
+#: NaN and infinity keep their meaning): fewer instructions, and a shorter
+#: chain in the eigen solver's QL sweeps.
+_CONTRACT = {"contract"}
 _DAMPED_ZERO = 1e-8  # tpqp.linalg.DAMPED_ZERO_THRESHOLD (no tpqp import here)
 
 
@@ -57,7 +62,7 @@ def split_output(out: np.ndarray, n: int, levels: int) -> tuple[np.ndarray, ...]
     return out[:n], out[n : 2 * n], out[2 * n : 2 * n + levels].astype(np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _largest(J):  # pragma: no cover - compiled
     """``max |J_ij|`` (0 for an empty ``J``)."""
     largest = 0.0
@@ -67,7 +72,7 @@ def _largest(J):  # pragma: no cover - compiled
     return largest
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def frobenius(A):  # pragma: no cover - compiled
     """``||A||_F`` without overflow or underflow: ``c ||A / c||_F``, ``c = max |A_ij|``."""
     c = 0.0
@@ -82,7 +87,7 @@ def frobenius(A):  # pragma: no cover - compiled
     return c * np.sqrt(total)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _bell(s, threshold, peak):  # pragma: no cover - compiled
     """Raised cosine ``peak (1 + cos(pi s / threshold)) / 2`` below ``threshold``, else 0."""
     if s < threshold:
@@ -90,7 +95,7 @@ def _bell(s, threshold, peak):  # pragma: no cover - compiled
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def cholesky(A, shift):  # pragma: no cover - compiled
     """Lower Cholesky factor of ``A - shift I`` and whether it is positive definite.
 
@@ -115,7 +120,7 @@ def cholesky(A, shift):  # pragma: no cover - compiled
     return L, True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def cho_solve(L, B):  # pragma: no cover - compiled
     """``(L L^T)^{-1} B`` for a lower-triangular ``L`` (m, m) and ``B`` (m, k)."""
     m, k = B.shape
@@ -134,7 +139,7 @@ def cho_solve(L, B):  # pragma: no cover - compiled
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _trace(A):  # pragma: no cover - compiled
     t = 0.0
     for i in range(A.shape[0]):
@@ -155,7 +160,7 @@ _GRAM_MIN, _GRAM_MAX = 1e-200, 1e200
 _SMALL_PRODUCT = 700
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def mm(A, B):  # pragma: no cover - compiled
     """``A @ B``: plain loops for small products (a BLAS call costs more there), else BLAS."""
     m, k = A.shape
@@ -171,7 +176,7 @@ def mm(A, B):  # pragma: no cover - compiled
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def mv(A, x):  # pragma: no cover - compiled
     """``A @ x`` for a matrix and a vector, in loops."""
     m, k = A.shape
@@ -184,7 +189,7 @@ def mv(A, x):  # pragma: no cover - compiled
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def tp_cascade(
     J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit, out
 ):  # pragma: no cover - compiled
@@ -281,7 +286,7 @@ def tp_cascade(
         rho_prefix[:] = rho
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _hypot(x, y):  # pragma: no cover - compiled
     """``sqrt(x^2 + y^2)``: the plain formula where squaring cannot over- or underflow."""
     big = max(abs(x), abs(y))
@@ -290,7 +295,7 @@ def _hypot(x, y):  # pragma: no cover - compiled
     return np.hypot(x, y)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
     """Eigen decomposition of the leading ``n x n`` block of a small symmetric ``A``.
 
@@ -336,9 +341,17 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                 Z[j, i] = 0.0
                 Z[i, j] = 0.0
         else:
-            for k in range(i):
-                d[k] /= scale
-                h += d[k] * d[k]
+            # one division, then products (far cheaper than i divisions);
+            # the reciprocal of a scale below 1e-300 could overflow
+            if scale > 1e-300:
+                rscale = 1.0 / scale
+                for k in range(i):
+                    d[k] *= rscale
+                    h += d[k] * d[k]
+            else:
+                for k in range(i):
+                    d[k] /= scale
+                    h += d[k] * d[k]
             f = d[i - 1]
             g = np.sqrt(h)
             if f > 0:
@@ -357,8 +370,9 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     e[k] += Z[j, k] * f
                 e[j] = g
             f = 0.0
+            rh = 1.0 / h  # h >= 1 / i: the row was scaled to unit 1-norm
             for j in range(i):
-                e[j] /= h
+                e[j] *= rh
                 f += e[j] * d[j]
             hh = f / (h + h)
             for j in range(i):
@@ -376,8 +390,9 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
         Z[i, i] = 1.0
         h = d[i + 1]
         if h != 0.0:
+            rh = 1.0 / h  # h of the scaled row, as above
             for k in range(i + 1):
-                d[k] = Z[i + 1, k] / h
+                d[k] = Z[i + 1, k] * rh
             for j in range(i + 1):
                 g = 0.0
                 for k in range(i + 1):
@@ -489,7 +504,7 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def symmetric_eigh(A):  # pragma: no cover - compiled
     """``A = V diag(d) V^T`` of a small symmetric ``A`` (:func:`eigh_rows`, columns out).
 
@@ -504,7 +519,7 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
     return d, np.ascontiguousarray(Z.T), ok
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
     """:func:`eigh_rows` of a symmetric PSD block, LAPACK if it fails, eigenvalues clipped at 0."""
     if not eigh_rows(A, n, d, Z, e):
@@ -518,7 +533,7 @@ def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
             d[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma: no cover
     """Spectral map of iCAT: ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
     cut = _DAMPED_ZERO if damped else tol
@@ -535,7 +550,7 @@ def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma:
             f[i] = 1.0 / denom if denom > tol else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _cholesky_into(A, m, shift, L):  # pragma: no cover - compiled
     """Lower Cholesky factor of ``A[:m, :m] - shift I`` into ``L``; False if not PD."""
     for j in range(m):
@@ -554,7 +569,7 @@ def _cholesky_into(A, m, shift, L):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
     """The fast-path test and factor: True and ``LG LG^T = G`` if ``G - shift I`` is PD."""
     trace = 0.0
@@ -567,7 +582,7 @@ def _gram_fast(G, m, shift, LG):  # pragma: no cover - compiled
     return _cholesky_into(G, m, 0.0, LG)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _pivoted_fast(M, n, r, shift, S, piv, M11, L):  # pragma: no cover - compiled
     """The fast-path test of a PSD ``M`` of rank at most ``r < n``, and its factor.
 
@@ -616,7 +631,7 @@ def _pivoted_fast(M, n, r, shift, S, piv, M11, L):  # pragma: no cover - compile
     return _cholesky_into(M11, r, 0.0, L)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _cho_solve_vec(L, m, x):  # pragma: no cover - compiled
     """``x <- (L L^T)^{-1} x`` for the leading ``m x m`` lower-triangular block of ``L``."""
     for i in range(m):
@@ -631,7 +646,7 @@ def _cho_solve_vec(L, m, x):  # pragma: no cover - compiled
         x[i] = t / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _spectral_vec(Z, f, m, x, y):  # pragma: no cover - compiled
     """``x <- V diag(f) V^T x``, the rows of ``Z`` the eigenvectors (``y``: workspace)."""
     for j in range(m):
@@ -647,7 +662,7 @@ def _spectral_vec(Z, f, m, x, y):  # pragma: no cover - compiled
             x[i] += c * Z[j, i]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def icat_cascade(
     J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit, out
 ):  # pragma: no cover - compiled
@@ -906,7 +921,7 @@ def icat_cascade(
         rho_prefix[:] = rho
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _t_apply(last, gfast, LG, ZG, fG, ma, n, a32, Y, Tt, src, t, w, out):  # pragma: no cover
     """``out <- T src`` for the level's ``T`` (``ma`` active rows, ``n`` variables).
 
@@ -931,7 +946,7 @@ def _t_apply(last, gfast, LG, ZG, fG, ma, n, a32, Y, Tt, src, t, w, out):  # pra
             out[q] = s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _gram_apply(fast, LG, ZG, fG, m, x, y):  # pragma: no cover - compiled
     """``x <- G^{#f} x``: the Cholesky solve on the fast path, else the spectral map."""
     if fast:
@@ -940,9 +955,15 @@ def _gram_apply(fast, LG, ZG, fG, m, x, y):  # pragma: no cover - compiled
         _spectral_vec(ZG, fG, m, x, y)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _build_m(X, a, m, Q, n, eta, IQ, M):  # pragma: no cover - compiled
-    """``M = X^T A X + eta (I - Q)^T (I - Q)`` (lower triangle computed, mirrored)."""
+    """``M = X^T A X + eta (I - Q)^T (I - Q)`` (``X^T A X``: lower triangle, mirrored).
+
+    ``(I - Q)^T (I - Q)`` is summed over full rows of ``n``: more products
+    than its triangle, but inner loops of one length, which run faster at
+    these sizes; ``M[p, q]`` and ``M[q, p]`` sum the same products in the
+    same order, so the sum is exactly symmetric.
+    """
     for p in range(n):
         for q in range(n):
             IQ[p, q] = -Q[p, q]
@@ -955,7 +976,7 @@ def _build_m(X, a, m, Q, n, eta, IQ, M):  # pragma: no cover - compiled
             for p in range(n):
                 c = IQ[r, p]
                 if c != 0.0:
-                    for q in range(p + 1):
+                    for q in range(n):
                         M[p, q] += c * IQ[r, q]
         for p in range(n):
             for q in range(p + 1):
@@ -971,7 +992,7 @@ def _build_m(X, a, m, Q, n, eta, IQ, M):  # pragma: no cover - compiled
             M[q, p] = M[p, q]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_CONTRACT)
 def _m_apply(
     M, n, x1, x2, eta, ma, used, scale, damped, reg_threshold, reg_max, S, piv, M11, ZM, d, e, f
 ):  # pragma: no cover - compiled
