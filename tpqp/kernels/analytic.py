@@ -299,13 +299,17 @@ def _hypot(x, y):  # pragma: no cover - compiled
 def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
     """Eigen decomposition of the leading ``n x n`` block of a small symmetric ``A``.
 
-    Householder tridiagonalization and the implicit QL iteration (tred2 and
-    tql2 of EISPACK, in the form of the public-domain JAMA library), written
-    as loops: for the 1-30 sized matrices of a cascade this is 2-3x faster
-    than LAPACK's ``dsyevd``, whose time there goes into BLAS calls of a
-    few elements. Backward stable like LAPACK's. The eigenvectors are kept
-    as the *rows* of ``Z`` (JAMA keeps them as columns): the plane rotations
-    of the QL sweeps then update two contiguous rows, which vectorizes.
+    Householder tridiagonalization and the implicit QL iteration (tql2 of
+    EISPACK, in the form of the public-domain JAMA library), written as
+    loops: for the 1-30 sized matrices of a cascade this is 2-3x faster than
+    LAPACK's ``dsyevd``, whose time there goes into BLAS calls of a few
+    elements. Backward stable like LAPACK's. The reduction works on a full
+    symmetric copy, reducing rows from the last up as EISPACK's tred2 does,
+    but with the symmetric matrix-vector product and rank-2 update over whole
+    rows (contiguous inner loops of one length instead of tred2's triangular
+    ones over the lower half). The eigenvectors are kept as the *rows* of
+    ``Z`` (JAMA keeps them as columns): the plane rotations of the QL sweeps
+    then update two contiguous rows, which vectorizes.
 
     Args:
         A: symmetric, its leading ``n x n`` block is read (not modified).
@@ -326,84 +330,78 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
         d[0] = A[0, 0]
         Z[0, 0] = 1.0
         return True
-    # tred2, with V[a, b] stored as Z[b, a]
-    for j in range(n):
-        d[j] = Z[j, n - 1]
+    # Householder reduction of rows i = n-1 .. 1 of the symmetric copy W in Z:
+    # H_i = I - u u^T / h maps W[i, :i] onto its last entry; u (of the row
+    # scaled to unit 1-norm) is kept in Z[i, :i] and h in Z[i, i] once d[i]
+    # is read: W[:i, :i] <- H_i W[:i, :i] H_i touches neither
     for i in range(n - 1, 0, -1):
+        d[i] = Z[i, i]
         scale = 0.0
-        h = 0.0
         for k in range(i):
-            scale += abs(d[k])
+            scale += abs(Z[i, k])
         if scale == 0.0:
-            e[i] = d[i - 1]
-            for j in range(i):
-                d[j] = Z[j, i - 1]
-                Z[j, i] = 0.0
-                Z[i, j] = 0.0
+            e[i] = 0.0
+            Z[i, i] = 0.0
+            continue
+        h = 0.0
+        if scale > 1e-300:
+            rscale = 1.0 / scale
+            for k in range(i):
+                Z[i, k] *= rscale
+                h += Z[i, k] * Z[i, k]
         else:
-            # one division, then products (far cheaper than i divisions);
-            # the reciprocal of a scale below 1e-300 could overflow
-            if scale > 1e-300:
-                rscale = 1.0 / scale
-                for k in range(i):
-                    d[k] *= rscale
-                    h += d[k] * d[k]
-            else:
-                for k in range(i):
-                    d[k] /= scale
-                    h += d[k] * d[k]
-            f = d[i - 1]
-            g = np.sqrt(h)
-            if f > 0:
-                g = -g
-            e[i] = scale * g
-            h = h - f * g
-            d[i - 1] = f - g
-            for j in range(i):
-                e[j] = 0.0
-            for j in range(i):
-                f = d[j]
-                Z[i, j] = f
-                g = e[j] + Z[j, j] * f
-                for k in range(j + 1, i):
-                    g += Z[j, k] * d[k]
-                    e[k] += Z[j, k] * f
-                e[j] = g
-            f = 0.0
-            rh = 1.0 / h  # h >= 1 / i: the row was scaled to unit 1-norm
-            for j in range(i):
-                e[j] *= rh
-                f += e[j] * d[j]
-            hh = f / (h + h)
-            for j in range(i):
-                e[j] -= hh * d[j]
-            for j in range(i):
-                f = d[j]
-                g = e[j]
-                for k in range(j, i):
-                    Z[j, k] -= f * e[k] + g * d[k]
-                d[j] = Z[j, i - 1]
-                Z[j, i] = 0.0
-        d[i] = h
-    for i in range(n - 1):
-        Z[i, n - 1] = Z[i, i]
-        Z[i, i] = 1.0
-        h = d[i + 1]
+            for k in range(i):
+                Z[i, k] /= scale
+                h += Z[i, k] * Z[i, k]
+        f = Z[i, i - 1]
+        g = np.sqrt(h)
+        if f > 0:
+            g = -g
+        e[i] = scale * g
+        h = h - f * g
+        Z[i, i - 1] = f - g
+        Z[i, i] = h
+        rh = 1.0 / h  # h >= 1 / i: the row was scaled to unit 1-norm
+        # p = W u / h into e[:i] (free: a later step j < i writes e[j]), then
+        # q = p - (u^T p / 2 h) u and W -= u q^T + q u^T
+        kk = 0.0
+        for j in range(i):
+            s = 0.0
+            for k in range(i):
+                s += Z[j, k] * Z[i, k]
+            s *= rh
+            e[j] = s
+            kk += Z[i, j] * s
+        kk *= 0.5 * rh
+        for j in range(i):
+            e[j] -= kk * Z[i, j]
+        for j in range(i):
+            uj = Z[i, j]
+            qj = e[j]
+            for k in range(i):
+                Z[j, k] -= uj * e[k] + qj * Z[i, k]
+    d[0] = Z[0, 0]
+    # accumulate V^T = H_1 H_2 ... H_{n-1} in Z (rows: columns of V)
+    Z[0, 0] = 1.0
+    for i in range(1, n):
+        # the identity row and column i - 1 join the block
+        for k in range(i - 1):
+            Z[i - 1, k] = 0.0
+            Z[k, i - 1] = 0.0
+        Z[i - 1, i - 1] = 1.0
+        h = Z[i, i]
         if h != 0.0:
-            rh = 1.0 / h  # h of the scaled row, as above
-            for k in range(i + 1):
-                d[k] = Z[i + 1, k] * rh
-            for j in range(i + 1):
-                g = 0.0
-                for k in range(i + 1):
-                    g += Z[i + 1, k] * Z[j, k]
-                for k in range(i + 1):
-                    Z[j, k] -= g * d[k]
-        for k in range(i + 1):
-            Z[i + 1, k] = 0.0
-    for j in range(n):
-        d[j] = Z[j, n - 1]
-        Z[j, n - 1] = 0.0
+            rh = 1.0 / h
+            for r in range(i):
+                s = 0.0
+                for k in range(i):
+                    s += Z[r, k] * Z[i, k]
+                s *= rh
+                for k in range(i):
+                    Z[r, k] -= s * Z[i, k]
+    for k in range(n - 1):
+        Z[n - 1, k] = 0.0
+        Z[k, n - 1] = 0.0
     Z[n - 1, n - 1] = 1.0
     e[0] = 0.0
     # tql2
