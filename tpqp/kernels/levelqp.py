@@ -312,51 +312,166 @@ def _reflect_columns(X, w, tau, start):
     X[start:] -= np.outer(w[start:], tau * (w[start:] @ X[start:]))
 
 
-def _nonnegative_combination(A, grad, g_scale, outer):
-    """Nonnegative least squares ``min ||A mu - grad||, mu >= 0`` (Lawson-Hanson).
+def _transpose_times(X, a, out):
+    """``out <- X^T a`` in place, ``X`` of shape (n, q), ``out`` of shape (q,)."""
+    out[:] = X.T @ a
 
-    At most ``outer`` columns enter the passive set (0: ``mu = 0``); the
-    passive columns' least squares by the normal equations (small, usually well
-    conditioned), ``lstsq`` when they are dependent. Returns ``(mu, resid)``,
-    ``resid = grad - A mu``.
+
+def _residual(A, mu, b, out):
+    """``out <- b - A mu`` in place."""
+    out[:] = b - A @ mu
+
+
+def _back_substitute(R, b, k, out):
+    """``out[:k] <- R[:k, :k]^-1 b[:k]`` by back substitution, ``R`` upper triangular."""
+    for i in range(k - 1, -1, -1):
+        out[i] = (b[i] - R[i, i + 1 : k] @ out[i + 1 : k]) / R[i, i]
+
+
+def _drop_column(q, Q, R, cols, qb, k):
+    """Remove the passive column in place ``q`` of the ``k`` factored ones, in place.
+
+    ``A_P = Q [R; 0]`` and ``qb = Q^T b``: column ``q`` of ``R`` is deleted,
+    the Hessenberg rest made triangular again by Givens rotations of rows
+    ``(i, i + 1)``, ``i = q..k-2``, applied to the same columns of ``Q`` and
+    entries of ``qb``.
     """
-    p = A.shape[1]
+    for i in range(q, k - 1):
+        cols[i] = cols[i + 1]
+        for r in range(i + 2):
+            R[r, i] = R[r, i + 1]
+    for r in range(k):
+        R[r, k - 1] = 0.0
+    for i in range(q, k - 1):
+        a, b = R[i, i], R[i + 1, i]
+        h = np.sqrt(a * a + b * b)
+        c, s = a / h, b / h  # h > 0: the columns were independent
+        for col in range(i, k - 1):
+            ri, rn = R[i, col], R[i + 1, col]
+            R[i, col] = c * ri + s * rn
+            R[i + 1, col] = c * rn - s * ri
+        R[i + 1, i] = 0.0
+        for r in range(Q.shape[0]):
+            qi, qn = Q[r, i], Q[r, i + 1]
+            Q[r, i] = c * qi + s * qn
+            Q[r, i + 1] = c * qn - s * qi
+        bi, bn = qb[i], qb[i + 1]
+        qb[i] = c * bi + s * bn
+        qb[i + 1] = c * bn - s * bi
+
+
+def _nonnegative_combination(A, grad, g_scale, outer):
+    r"""Nonnegative least squares ``min ||A mu - grad||, mu >= 0`` (Lawson-Hanson).
+
+    At most ``outer`` columns enter the passive set ``P`` (0: ``mu = 0``), the
+    one of largest dual ``(A^T (grad - A mu))_j > 1e-12 g_scale`` first. The
+    least squares on the passive columns keep the orthogonal factorization
+    ``A_P = Q [R; 0]`` (``Q`` of shape (n, n), explicit) and ``Q^T grad``
+    updated: a column that enters is one Householder reflection of the
+    trailing columns of ``Q``, one that leaves Givens rotations of ``R``
+    (never the normal equations, whose condition number is that of ``A_P``
+    squared: the passive columns at a degenerate vertex are nearly dependent).
+    A column whose part outside the span of ``A_P`` is at most ``1e-12`` of its
+    norm (a dependent one, round-off for the factorization), or whose
+    least-squares coefficient would not be positive (the dual's sign is
+    round-off), does not enter; the next largest dual is tried. Columns whose
+    coefficient reaches ``1e-15 g_scale`` on the way to a least-squares point
+    leave, at most ``3 p + 3`` times per entering column.
+
+    Args:
+        A: the columns, shape (n, p).
+        grad: the vector to combine, shape (n,).
+        g_scale: the scale of ``grad`` (the dual and drop thresholds).
+        outer: the most columns that may enter.
+
+    Returns:
+        ``(mu, resid)``: ``mu >= 0`` (shape (p,)) and ``resid = grad - A mu``.
+    """
+    n, p = A.shape
     mu = np.zeros(p)
+    resid = grad.copy()
     passive = np.zeros(p, dtype=np.bool_)
-    resid = grad - A @ mu
-    for _outer in range(outer):
-        wdual = A.T @ resid
-        best, jbest = 1e-12 * g_scale, -1
-        for j in range(p):
-            if not passive[j] and wdual[j] > best:
-                best, jbest = wdual[j], j
-        if jbest < 0:
-            break
-        passive[jbest] = True
-        for _inner in range(3 * p + 3):
-            pidx = np.flatnonzero(passive)
-            Ap = np.ascontiguousarray(A[:, pidx])
-            try:
-                Lp = np.linalg.cholesky(Ap.T @ Ap)
-                sol = np.linalg.solve(Lp.T, np.linalg.solve(Lp, Ap.T @ grad))
-            except Exception:
-                sol = np.linalg.lstsq(Ap, grad)[0]
-            if (sol > 0.0).all():
-                mu[:] = 0.0
-                mu[pidx] = sol
+    refused = np.zeros(p, dtype=np.int64)  # 1 + the outer iteration that refused a column
+    wdual = np.zeros(p)
+    a_norm = np.sqrt((A * A).sum(axis=0))
+    Q = np.eye(n)
+    R = np.zeros((n, n))
+    cols = np.zeros(n, dtype=np.int64)  # the passive columns, in the order of R
+    qg = grad.copy()  # Q^T grad
+    v = np.zeros(n)
+    w = np.zeros(n)
+    z = np.zeros(n)
+    k = np.int64(0)
+    for t in range(outer):
+        _transpose_times(A, resid, wdual)
+        entered = False
+        while not entered:
+            best, jbest = 1e-12 * g_scale, -1
+            for j in range(p):
+                if not passive[j] and refused[j] != t + 1 and wdual[j] > best:
+                    best, jbest = wdual[j], j
+            if jbest < 0:
                 break
-            alpha = 1.0
-            for q in range(pidx.shape[0]):
-                if sol[q] <= 0.0:
-                    j = pidx[q]
-                    alpha = min(alpha, mu[j] / (mu[j] - sol[q]))
-            for q in range(pidx.shape[0]):
-                j = pidx[q]
-                mu[j] += alpha * (sol[q] - mu[j])
+            refused[jbest] = t + 1
+            if k >= n:
+                continue
+            _transpose_times(Q, A[:, jbest], v)  # v = Q^T a_j
+            tail = 0.0
+            for i in range(k, n):
+                tail += v[i] * v[i]
+            tail = np.sqrt(tail)
+            if tail <= 1e-12 * a_norm[jbest]:
+                continue  # dependent on the passive columns
+            # the reflection P = I - tau w w^T of the trailing coordinates that maps
+            # v[k:] to alpha e_1; the new coefficient is (P Q^T grad)[k] / alpha
+            alpha = -tail if v[k] >= 0.0 else tail
+            wq = 0.0
+            for i in range(k, n):
+                w[i] = v[i]
+                wq += v[i] * qg[i]
+            w[k] -= alpha
+            wq -= alpha * qg[k]
+            tau = 1.0 / (tail * (tail + abs(v[k])))  # 2 / ||w||^2
+            if (qg[k] - tau * w[k] * wq) / alpha <= 0.0:
+                continue
+            _reflect_rows(Q, w, tau, k)  # Q <- Q P on the trailing columns
+            for i in range(k, n):
+                qg[i] -= tau * wq * w[i]
+            for i in range(k):
+                R[i, k] = v[i]
+            R[k, k] = alpha
+            cols[k] = jbest
+            passive[jbest] = True
+            k += 1
+            entered = True
+        if not entered:
+            break
+        for _inner in range(3 * p + 3):
+            _back_substitute(R, qg, k, z)
+            positive = True
+            for q in range(k):
+                positive = positive and z[q] > 0.0
+            if positive:
+                for q in range(k):
+                    mu[cols[q]] = z[q]
+                break
+            # step from mu towards z until a coefficient reaches 0; those leave
+            step = 1.0
+            for q in range(k):
+                if z[q] <= 0.0:
+                    j = cols[q]
+                    step = min(step, mu[j] / (mu[j] - z[q]))
+            for q in range(k):
+                j = cols[q]
+                mu[j] += step * (z[q] - mu[j])
+            for q in range(k - 1, -1, -1):
+                j = cols[q]
                 if mu[j] <= 1e-15 * g_scale:
                     mu[j] = 0.0
                     passive[j] = False
-        resid = grad - A @ mu
+                    _drop_column(q, Q, R, cols, qg, k)
+                    k -= 1
+        _residual(A, mu, grad, resid)
     return mu, resid
 
 

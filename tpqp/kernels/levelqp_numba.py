@@ -5,9 +5,10 @@ reference stays the specification, and the tests cross-check the two on
 random and degenerate QPs. ``polish_qp``, ``working_set_rounds`` and
 ``unbias_level`` call the compiled helpers: each code object is compiled with
 the reference's globals, the helpers replaced by their compiled twins. The two
-Householder updates are written as loops here (the same arithmetic as the
-reference's rank-one updates, without their temporary arrays; the tests
-compare them). Importing this module imports numba; it is imported on first
+Householder updates and the products and triangular solve of the nonnegative
+least squares' loop are written as loops here (the same arithmetic as the
+reference's vectorized expressions, without their temporary arrays; the
+tests compare them). Importing this module imports numba; it is imported on first
 use only, never by ``import tpqp``.
 """
 
@@ -51,9 +52,45 @@ def _reflect_columns(X, w, tau, start):
             X[r, c] -= a * d[c]
 
 
+@njit(cache=True)
+def _transpose_times(X, a, out):
+    """``out <- X^T a`` in place, ``X`` of shape (n, q), ``out`` of shape (q,)."""
+    n, q = X.shape
+    for c in range(q):
+        out[c] = 0.0
+    for r in range(n):
+        ar = a[r]
+        for c in range(q):
+            out[c] += X[r, c] * ar
+
+
+@njit(cache=True)
+def _residual(A, mu, b, out):
+    """``out <- b - A mu`` in place."""
+    n, p = A.shape
+    for r in range(n):
+        s = b[r]
+        for c in range(p):
+            s -= A[r, c] * mu[c]
+        out[r] = s
+
+
+@njit(cache=True)
+def _back_substitute(R, b, k, out):
+    """``out[:k] <- R[:k, :k]^-1 b[:k]`` by back substitution, ``R`` upper triangular."""
+    for i in range(k - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, k):
+            s -= R[i, j] * out[j]
+        out[i] = s / R[i, i]
+
+
 _globals = dict(vars(levelqp))
 _globals["_reflect_rows"] = _reflect_rows
 _globals["_reflect_columns"] = _reflect_columns
+_globals["_transpose_times"] = _transpose_times
+_globals["_residual"] = _residual
+_globals["_back_substitute"] = _back_substitute
 # each compiled with the reference's globals, the helpers before their callers
 for _name in (
     "_working_set_qr",
@@ -62,6 +99,7 @@ for _name in (
     "_drop_row",
     "_reflect_symmetric",
     "_apply_q_matrix",
+    "_drop_column",
     "_nonnegative_combination",
     "_lower_solve",
     "_upper_solve",
