@@ -483,13 +483,10 @@ def test_working_set_qr_factors_the_independent_rows(seed):
     np.testing.assert_array_equal(np.tril(R[:k, :k], -1), 0.0)
     assert k == np.linalg.matrix_rank(C / c_norm[:, None])
     assert (side[rows] == 1).all() and (side == 0).sum() == m - k
-    # Q from its reflectors, numpy and compiled, against the explicit product
-    X = rng.standard_normal((n, 3))
+    # Q accumulated from its reflectors, numpy and compiled, against the explicit product
     for build in (levelqp, numba_twin._globals):
         get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
-        Y = X.copy()
-        get("_apply_q_matrix")(V, tau, k, Y)
-        np.testing.assert_allclose(Y, Q @ X, atol=1e-13 * (1 + np.abs(X).max()))
+        np.testing.assert_allclose(get("_q_matrix")(V, tau, np.int64(k), n), Q, atol=1e-13)
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -514,8 +511,7 @@ def test_appending_a_row_updates_the_factors_and_the_reduced_hessian(seed):
         side = np.ones(k + 2, dtype=np.int64)
         kk, rows_k, R, V, tau = get("_working_set_qr")(C[:k], np.arange(k), c_norm, side)
         assert kk == k
-        Q = np.eye(n)
-        get("_apply_q_matrix")(V, tau, k, Q)
+        Q = get("_q_matrix")(V, tau, np.int64(k), n)
         Hr = Q[:, k:].T @ H @ Q[:, k:]
         rows = np.zeros(n, dtype=np.int64)
         rows[:k] = rows_k
@@ -561,8 +557,7 @@ def test_dropping_a_row_updates_the_factors_and_the_reduced_hessian(seed):
         side = np.ones(k, dtype=np.int64)
         kk, rows_k, R, V, tau = get("_working_set_qr")(C, np.arange(k), c_norm, side)
         assert kk == k
-        Q = np.eye(n)
-        get("_apply_q_matrix")(V, tau, k, Q)
+        Q = get("_q_matrix")(V, tau, np.int64(k), n)
         Hr = np.ascontiguousarray(Q[:, k:].T @ H @ Q[:, k:])
         rows = np.zeros(n, dtype=np.int64)
         rows[:k] = rows_k

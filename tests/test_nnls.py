@@ -237,6 +237,7 @@ def test_stack_of_tasks_vertex_levels_match_the_numpy_cascade(backend):
     """Levels 2-4 of the stack of tasks are degenerate vertices, solved by the compiled
     active set and its NNLS; the whole answer matches the numpy cascade's."""
     fast = tpqp.Solver(backend, on_failure="return")
+    fast.backend.warmup()  # compiled (or loaded) before the first solve's time limit
     reference = tpqp.Solver(backend, kernel="numpy", on_failure="return")
     solver = backend.removeprefix("hqp-") if backend != "hqp" else "active-set"
     vertex = "qp:active-set" if backend == "hqp" else "qp:active-set (degenerate vertex start)"
@@ -247,3 +248,80 @@ def test_stack_of_tasks_vertex_levels_match_the_numpy_cascade(backend):
         np.testing.assert_allclose(a.ydot, b.ydot, rtol=0, atol=1e-10)
         assert a.extras["paths"] == [f"qp:{solver}"] * 2 + [vertex] * 3
         assert a.qp_calls == QP_CALLS[backend][seed]
+
+
+def vertex_level_qps():
+    """The level QPs the numpy cascade polishes on stack_of_tasks(0..4): ``(qp, x)``
+    with the solver's answer ``x`` (levels 2-4 are degenerate vertices)."""
+    from tpqp.backends import hqp_
+
+    captured = []
+    original = hqp_.HierarchicalQP._polished
+
+    def spy(self, state, k, qp, x, solver):
+        if k is not None:
+            captured.append((qp, np.array(x, dtype=float)))
+        return original(self, state, k, qp, x, solver)
+
+    hqp_.HierarchicalQP._polished = spy
+    try:
+        solver = tpqp.Solver("hqp-daqp", kernel="numpy", on_failure="return")
+        for seed in range(5):
+            solver.solve(stack_of_tasks(seed))
+    finally:
+        hqp_.HierarchicalQP._polished = original
+    return captured
+
+
+def test_the_rounds_take_the_polish_certificate_only_for_the_same_problem(monkeypatch):
+    """``polish_level`` hands the polish's NNLS answer at a degenerate vertex to the
+    de-bias rounds when their NNLS is the same problem: the same answer, bit for
+    bit, as the polish and the rounds each solving theirs, one NNLS fewer per
+    vertex level; and the compiled twin the same to round-off (its cost; its point
+    where the QP's Hessian is well conditioned)."""
+    calls = []
+    original = levelqp._nonnegative_combination
+
+    def counted(A, grad, g_scale, outer):
+        calls.append(A.shape)
+        return original(A, grad, g_scale, outer)
+
+    qps = vertex_level_qps()
+    monkeypatch.setattr(levelqp, "_nonnegative_combination", counted)
+    eps, act_tol = 1e-10, 1e-5
+    saved = 0
+    for qp, answer in qps:
+        H, f, C, lo, hi, x0 = qp.H, qp.f, qp.C, qp.lo, qp.hi, qp.x0
+        iterations = np.int64(20 * (C.shape[0] + H.shape[0]) + 20)
+        for x, rounds in ((x0, np.int64(0)), (answer, np.int64(8))):
+            del calls[:]
+            one = levelqp.polish_level(
+                H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, eps, qp.r
+            )
+            together = len(calls)
+            del calls[:]
+            xp, code, used, active = levelqp.polish_qp(
+                H, f, C, lo, hi, x, x0, act_tol, rounds, iterations
+            )
+            more = 0
+            if code in levelqp.POLISH_EXACT:
+                xp, more, rounds_solved, _a = levelqp.unbias_level(
+                    H, f, C, lo, hi, xp, x0, act_tol, eps, qp.r
+                )
+            separate = len(calls)
+            np.testing.assert_array_equal(one[0], xp)
+            assert one[1:4] == (code, used + more, active)
+            assert together <= separate
+            saved += separate - together
+            twin = compiled.polish_level(
+                H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, eps, qp.r
+            )
+            # the point where the QP fixes it (the box level's H has condition 1e10:
+            # its point to ~1e-6, its cost to round-off)
+            assert tuple(twin[1:]) == tuple(one[1:])
+            cost = qp.cost(one[0])
+            assert abs(qp.cost(twin[0]) - cost) <= 1e-12 * (1.0 + abs(cost))
+            if np.linalg.cond(H) < 1e6:
+                np.testing.assert_allclose(twin[0], one[0], rtol=0, atol=1e-12)
+    # the vertex levels of 5 stacks, from x0 and from daqp's answer
+    assert saved >= 15

@@ -67,6 +67,7 @@ __all__ = [
     "LevelQP",
     "POLISH_CODES",
     "POLISH_EXACT",
+    "polish_level",
     "polish_qp",
     "qp_cost",
     "unbias_level",
@@ -296,10 +297,18 @@ def _reflect_symmetric(S, w, tau):
     S -= np.outer(w, q) + np.outer(q, w)
 
 
-def _apply_q_matrix(V, tau, k, X):
-    """``X <- Q X`` in place, ``X`` of shape (n, p)."""
+def _q_matrix(V, tau, k, n):
+    """The orthogonal factor ``Q = H_0 ... H_{k-1}`` of :func:`_working_set_qr`, shape (n, n).
+
+    Accumulated on the identity from the last reflection: the first ``j``
+    columns of ``H_{j+1} ... H_{k-1}`` are still unit vectors, which ``H_j``
+    (zero before entry ``j``) leaves as they are, so ``H_j`` is applied to
+    columns ``j..n-1`` only (two thirds of the work of ``Q I``).
+    """
+    Q = np.eye(n)
     for j in range(k - 1, -1, -1):
-        _reflect_columns(X, V[j], tau[j], j)
+        _reflect_columns(Q[:, j:], V[j], tau[j], j)
+    return Q
 
 
 def _reflect_rows(X, w, tau, start):
@@ -322,61 +331,61 @@ def _residual(A, mu, b, out):
     out[:] = b - A @ mu
 
 
-def _back_substitute(R, b, k, out):
-    """``out[:k] <- R[:k, :k]^-1 b[:k]`` by back substitution, ``R`` upper triangular."""
+def _tail_dual(T, qb, k, out):
+    """``out <- T[k:]^T qb[k:]`` in place (the NNLS dual at a least-squares point)."""
+    out[:] = T[k:].T @ qb[k:]
+
+
+def _passive_solve(T, cols, qb, k, out):
+    """``out[:k] <- R^-1 qb[:k]`` by back substitution, ``R[i, q] = T[i, cols[q]]``."""
     for i in range(k - 1, -1, -1):
-        out[i] = (b[i] - R[i, i + 1 : k] @ out[i + 1 : k]) / R[i, i]
+        out[i] = (qb[i] - T[i, cols[i + 1 : k]] @ out[i + 1 : k]) / T[i, cols[i]]
 
 
-def _drop_column(q, Q, R, cols, qb, k):
+def _drop_column(q, T, cols, qb, k):
     """Remove the passive column in place ``q`` of the ``k`` factored ones, in place.
 
-    ``A_P = Q [R; 0]`` and ``qb = Q^T b``: column ``q`` of ``R`` is deleted,
-    the Hessenberg rest made triangular again by Givens rotations of rows
-    ``(i, i + 1)``, ``i = q..k-2``, applied to the same columns of ``Q`` and
-    entries of ``qb``.
+    ``T = Q^T A`` and ``qb = Q^T b`` (the passive columns of ``T`` are ``R``):
+    column ``q`` leaves the order ``cols``, and the Hessenberg rest is made
+    triangular again by Givens rotations of rows ``(i, i + 1)``,
+    ``i = q..k-2``, of every column of ``T`` and of ``qb``.
     """
     for i in range(q, k - 1):
         cols[i] = cols[i + 1]
-        for r in range(i + 2):
-            R[r, i] = R[r, i + 1]
-    for r in range(k):
-        R[r, k - 1] = 0.0
     for i in range(q, k - 1):
-        a, b = R[i, i], R[i + 1, i]
+        j = cols[i]
+        a, b = T[i, j], T[i + 1, j]
         h = np.sqrt(a * a + b * b)
         c, s = a / h, b / h  # h > 0: the columns were independent
-        for col in range(i, k - 1):
-            ri, rn = R[i, col], R[i + 1, col]
-            R[i, col] = c * ri + s * rn
-            R[i + 1, col] = c * rn - s * ri
-        R[i + 1, i] = 0.0
-        for r in range(Q.shape[0]):
-            qi, qn = Q[r, i], Q[r, i + 1]
-            Q[r, i] = c * qi + s * qn
-            Q[r, i + 1] = c * qn - s * qi
+        for col in range(T.shape[1]):
+            ti, tn = T[i, col], T[i + 1, col]
+            T[i, col] = c * ti + s * tn
+            T[i + 1, col] = c * tn - s * ti
         bi, bn = qb[i], qb[i + 1]
         qb[i] = c * bi + s * bn
         qb[i + 1] = c * bn - s * bi
+        T[i + 1, j] = 0.0
 
 
 def _nonnegative_combination(A, grad, g_scale, outer):
     r"""Nonnegative least squares ``min ||A mu - grad||, mu >= 0`` (Lawson-Hanson).
 
     At most ``outer`` columns enter the passive set ``P`` (0: ``mu = 0``), the
-    one of largest dual ``(A^T (grad - A mu))_j > 1e-12 g_scale`` first. The
-    least squares on the passive columns keep the orthogonal factorization
-    ``A_P = Q [R; 0]`` (``Q`` of shape (n, n), explicit) and ``Q^T grad``
-    updated: a column that enters is one Householder reflection of the
-    trailing columns of ``Q``, one that leaves Givens rotations of ``R``
-    (never the normal equations, whose condition number is that of ``A_P``
-    squared: the passive columns at a degenerate vertex are nearly dependent).
-    A column whose part outside the span of ``A_P`` is at most ``1e-12`` of its
-    norm (a dependent one, round-off for the factorization), or whose
-    least-squares coefficient would not be positive (the dual's sign is
-    round-off), does not enter; the next largest dual is tried. Columns whose
-    coefficient reaches ``1e-15 g_scale`` on the way to a least-squares point
-    leave, at most ``3 p + 3`` times per entering column.
+    one of largest dual ``(A^T (grad - A mu))_j > 1e-12 g_scale`` first. As in
+    Lawson and Hanson's own NNLS, the orthogonal factorization of the passive
+    columns, ``Q^T A_P = [R; 0]``, is kept by transforming all of ``A`` and
+    ``grad`` in place, ``T = Q^T A``, ``Q^T grad`` (``Q`` never formed): a
+    column that enters is one Householder reflection of the trailing rows, one
+    that leaves Givens rotations of two rows; at a least-squares point the dual
+    of a column is ``T[k:, j] . (Q^T grad)[k:]``. Never the normal equations,
+    whose condition number is that of ``A_P`` squared (the passive columns at
+    a degenerate vertex are nearly dependent). A column whose part outside the
+    span of ``A_P`` is at most ``1e-12`` of its norm (a dependent one,
+    round-off for the factorization), or whose least-squares coefficient would
+    not be positive (the dual's sign is round-off), does not enter; the next
+    largest dual is tried. Columns whose coefficient reaches ``1e-15 g_scale``
+    on the way to a least-squares point leave, at most ``3 p + 3`` times per
+    entering column (past that, the dual is computed from ``grad - A mu``).
 
     Args:
         A: the columns, shape (n, p).
@@ -394,16 +403,19 @@ def _nonnegative_combination(A, grad, g_scale, outer):
     refused = np.zeros(p, dtype=np.int64)  # 1 + the outer iteration that refused a column
     wdual = np.zeros(p)
     a_norm = np.sqrt((A * A).sum(axis=0))
-    Q = np.eye(n)
-    R = np.zeros((n, n))
-    cols = np.zeros(n, dtype=np.int64)  # the passive columns, in the order of R
+    T = A.copy()  # Q^T A: its passive columns are R (in the order cols)
     qg = grad.copy()  # Q^T grad
-    v = np.zeros(n)
+    cols = np.zeros(n, dtype=np.int64)
     w = np.zeros(n)
     z = np.zeros(n)
     k = np.int64(0)
+    at_ls = True  # mu is the least-squares point of the passive columns
     for t in range(outer):
-        _transpose_times(A, resid, wdual)
+        if at_ls:
+            _tail_dual(T, qg, k, wdual)
+        else:
+            _residual(A, mu, grad, resid)
+            _transpose_times(A, resid, wdual)
         entered = False
         while not entered:
             best, jbest = 1e-12 * g_scale, -1
@@ -415,45 +427,46 @@ def _nonnegative_combination(A, grad, g_scale, outer):
             refused[jbest] = t + 1
             if k >= n:
                 continue
-            _transpose_times(Q, A[:, jbest], v)  # v = Q^T a_j
             tail = 0.0
             for i in range(k, n):
-                tail += v[i] * v[i]
+                tail += T[i, jbest] * T[i, jbest]
             tail = np.sqrt(tail)
             if tail <= 1e-12 * a_norm[jbest]:
                 continue  # dependent on the passive columns
-            # the reflection P = I - tau w w^T of the trailing coordinates that maps
-            # v[k:] to alpha e_1; the new coefficient is (P Q^T grad)[k] / alpha
-            alpha = -tail if v[k] >= 0.0 else tail
+            # the reflection P = I - tau w w^T of the trailing rows that maps
+            # T[k:, j] to alpha e_1; the new coefficient is (P Q^T grad)[k] / alpha
+            vk = T[k, jbest]
+            alpha = -tail if vk >= 0.0 else tail
             wq = 0.0
             for i in range(k, n):
-                w[i] = v[i]
-                wq += v[i] * qg[i]
+                w[i] = T[i, jbest]
+                wq += w[i] * qg[i]
             w[k] -= alpha
             wq -= alpha * qg[k]
-            tau = 1.0 / (tail * (tail + abs(v[k])))  # 2 / ||w||^2
+            tau = 1.0 / (tail * (tail + abs(vk)))  # 2 / ||w||^2
             if (qg[k] - tau * w[k] * wq) / alpha <= 0.0:
                 continue
-            _reflect_rows(Q, w, tau, k)  # Q <- Q P on the trailing columns
+            _reflect_columns(T, w, tau, k)  # T <- P T on the trailing rows
             for i in range(k, n):
                 qg[i] -= tau * wq * w[i]
-            for i in range(k):
-                R[i, k] = v[i]
-            R[k, k] = alpha
+                T[i, jbest] = 0.0
+            T[k, jbest] = alpha
             cols[k] = jbest
             passive[jbest] = True
             k += 1
             entered = True
         if not entered:
             break
+        at_ls = False
         for _inner in range(3 * p + 3):
-            _back_substitute(R, qg, k, z)
+            _passive_solve(T, cols, qg, k, z)
             positive = True
             for q in range(k):
                 positive = positive and z[q] > 0.0
             if positive:
                 for q in range(k):
                     mu[cols[q]] = z[q]
+                at_ls = True
                 break
             # step from mu towards z until a coefficient reaches 0; those leave
             step = 1.0
@@ -469,9 +482,9 @@ def _nonnegative_combination(A, grad, g_scale, outer):
                 if mu[j] <= 1e-15 * g_scale:
                     mu[j] = 0.0
                     passive[j] = False
-                    _drop_column(q, Q, R, cols, qg, k)
+                    _drop_column(q, T, cols, qg, k)
                     k -= 1
-        _residual(A, mu, grad, resid)
+    _residual(A, mu, grad, resid)
     return mu, resid
 
 
@@ -497,6 +510,18 @@ def _bound_sides(Cx, lo, hi, act_tol):
 
 
 def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
+    """Polish a QP answer on its active set (see the module docstring and :func:`_polish`).
+
+    Returns:
+        ``(x_p, code, iterations, active)``: the polished point (``x`` itself
+        if rejected), the outcome code (:data:`POLISH_CODES`), the rounds and
+        iterations used, and the number of rows in the final working set.
+    """
+    xp, code, total, k, _cert = _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter)
+    return xp, code, total, k
+
+
+def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     """Polish a QP answer on its active set (see the module docstring).
 
     Phase 1 corrects the working set guessed at the solver's answer ``x`` for
@@ -530,12 +555,23 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         max_iter: iterations allowed in phase 2.
 
     Returns:
-        ``(x_p, code, iterations, active)``: the polished point (``x`` itself
-        if rejected), the outcome code (:data:`POLISH_CODES`), the rounds and
-        iterations used, and the number of rows in the final working set.
+        ``(x_p, code, iterations, active, certificate)``: the polished point
+        (``x`` itself if rejected), the outcome code (:data:`POLISH_CODES`),
+        the rounds and iterations used, the number of rows in the final working
+        set, and, when the point was certified at a degenerate vertex by
+        nonnegative least squares over the rows at a bound, ``(sides, mu, grad,
+        g_scale)``: those rows' sides as :func:`_bound_sides` gives them (``-1``
+        lower, ``+1`` upper, ``0`` not at a bound; shape (m,)), their weights
+        (shape (m,)), and the least squares' ``H x_p + f`` and scale (else
+        ``sides`` of shape (0,)): what :func:`_rounds` needs to skip solving the
+        same problem again.
     """
     n = H.shape[0]
     m = C.shape[0]
+    cert_sides = np.zeros(0, dtype=np.int64)
+    cert_mu = np.zeros(0)
+    cert_grad = np.zeros(0)
+    cert_scale = 0.0
     c_norm = np.sqrt((C * C).sum(axis=1)) if m else np.zeros(0)
     c_max = c_norm.max() if m else 0.0
     x_scale = 1.0 + np.abs(x).max() if n else 1.0
@@ -631,8 +667,7 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             order = idx[np.argsort(key)]
             k, rows_k, R, V, tau = _working_set_qr(C, order, c_norm, side)
             rows[:k] = rows_k
-            Q = np.eye(n)
-            _apply_q_matrix(V, tau, k, Q)
+            Q = _q_matrix(V, tau, k, n)
             Q2 = np.ascontiguousarray(Q[:, k:])
             Hr = Q2.T @ (H @ Q2)
         rw = rows[:k]
@@ -754,9 +789,17 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
             for j in range(k):
                 unique = unique and at[rows[j]]
             A = np.ascontiguousarray((C[act] * sgn[act][:, None]).T)
-            _mu, resid = _nonnegative_combination(A, grad, g_scale, 0 if unique else 3 * p + 3)
+            mu, resid = _nonnegative_combination(A, grad, g_scale, 0 if unique else 3 * p + 3)
             if np.abs(resid).max() <= 1e-10 * g_scale:
                 worst_j = -1  # nonnegative multipliers exist: the KKT conditions hold
+                if not unique:  # the certificate: the last iteration's, at xp
+                    cert_sides = np.zeros(m, dtype=np.int64)
+                    cert_mu = np.zeros(m)
+                    for j in range(p):
+                        cert_sides[act[j]] = -1 if sgn[act[j]] > 0.0 else 1
+                        cert_mu[act[j]] = mu[j]
+                    cert_grad = grad
+                    cert_scale = g_scale
         if worst_i >= 0:
             side[worst_i] = -1 if Cxp[worst_i] < lo[worst_i] else 1
             added[worst_i] = it
@@ -793,8 +836,8 @@ def polish_qp(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
                 code = POLISH_COST
         break
     if code != POLISH_OK and code != POLISH_ACTIVE_SET:
-        return x.copy(), code, total, k
-    return xp, code, total, k
+        return x.copy(), code, total, k, (np.zeros(0, dtype=np.int64), cert_mu, cert_grad, 0.0)
+    return xp, code, total, k, (cert_sides, cert_mu, cert_grad, cert_scale)
 
 
 def _lower_solve(L, b):
@@ -866,6 +909,16 @@ def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
 
 
 def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds):
+    """Proximal de-bias rounds on the working set of an exact answer (see :func:`_rounds`)."""
+    return _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, _no_certificate())
+
+
+def _no_certificate():
+    """The empty certificate of :func:`_polish`: nothing known about the point."""
+    return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0.0
+
+
+def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certificate):
     r"""Proximal de-bias rounds on the working set of an exact answer, one factorization.
 
     Round ``j`` solves the level QP with ``f - epsilon [z_j; 0]`` (``z_j`` the
@@ -902,6 +955,12 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
         regularization: ``epsilon``, the weight of ``||z||^2`` in ``H``.
         r: the number of ``z`` entries (the first ``r`` of ``x``).
         rounds: the most rounds to take.
+        certificate: what :func:`_polish` found at ``x`` for the gradient
+            ``fx`` (``sides`` of shape (0,): nothing). Where its rows at a
+            bound, their sides, the gradient and its scale are those of the
+            nonnegative least squares here, that is the same problem (the
+            same columns in the same order, the same vector, scale and limit):
+            its weights are taken instead of solving it again.
 
     Returns:
         ``(x, taken, settled, active)``: the last certified point (``x`` if
@@ -919,8 +978,7 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
     order = idx[np.argsort(key)]
     at = side.copy()
     k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
-    Q = np.eye(n)
-    _apply_q_matrix(V, tau, k, Q)
+    Q = _q_matrix(V, tau, k, n)
     # x solves the QP of gradient fx: on the right working set its multipliers
     # have the right sign. Else (a degenerate vertex, where an independent subset
     # of the rows at a bound may have wrong signs, or a row near its bound that
@@ -928,7 +986,7 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
     # rows at a bound form the working set, the largest first.
     Hx = H @ x
     grad = Hx + fx
-    g_scale = 1.0 + (np.abs(Hx).max() + np.abs(fx).max() if n else 0.0)
+    g_scale = 1.0 + np.abs(Hx).max() + np.abs(fx).max() if n else 1.0  # as the polish's
     lam = _upper_solve(np.ascontiguousarray(R[:k, :k]), np.ascontiguousarray(Q[:, :k].T) @ grad)
     wrong = False
     for j in range(k):
@@ -952,8 +1010,24 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
                 A[:, q] = at[i] * C[i]
                 col[q] = i
                 q += 1
-        mu, resid = _nonnegative_combination(A, grad, g_scale, 3 * q + 3)
-        if np.abs(resid).max() <= 1e-10 * g_scale:
+        sides, weights, cert_grad, cert_scale = certificate
+        # the polish's least squares is this one: the same rows at a bound with the
+        # same sides (no equality row: those are two columns here, one there), in
+        # the same order, the same vector and scale (and 3 q + 3 columns allowed)
+        same = sides.shape[0] == m and q == p and cert_scale == g_scale
+        for i in range(sides.shape[0] if same else 0):
+            same = same and sides[i] == at[i]
+        for i in range(n if same else 0):
+            same = same and cert_grad[i] == grad[i]
+        if same:
+            mu = np.zeros(q)
+            for j in range(q):
+                mu[j] = weights[col[j]]
+            found = True
+        else:
+            mu, resid = _nonnegative_combination(A, grad, g_scale, 3 * q + 3)
+            found = np.abs(resid).max() <= 1e-10 * g_scale
+        if found:
             side[:] = 0
             weight = np.zeros(m)
             for j in range(q):
@@ -963,8 +1037,7 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
             idx = np.flatnonzero(side)
             order = idx[np.argsort(-weight[idx])]
             k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
-            Q = np.eye(n)
-            _apply_q_matrix(V, tau, k, Q)
+            Q = _q_matrix(V, tau, k, n)
     bW = np.where(side[rows] < 0, lo[rows], hi[rows])
     Rk = np.ascontiguousarray(R[:k, :k])
     Q1t = np.ascontiguousarray(Q[:, :k].T)
@@ -997,6 +1070,11 @@ def working_set_rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, round
 
 
 def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
+    """Remove the Tikhonov bias from an exact level answer (see :func:`_unbias`)."""
+    return _unbias(H, f, C, lo, hi, x, x0, act_tol, regularization, r, _no_certificate())
+
+
+def _unbias(H, f, C, lo, hi, x, x0, act_tol, regularization, r, certificate):
     r"""Remove the Tikhonov bias of ``epsilon ||z||^2`` from an exact level answer.
 
     The minimizer of the level QP is biased by about
@@ -1008,10 +1086,13 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
     (the level QP with ``f - epsilon [z_j; 0]``), shrink that bias by
     ``epsilon / (sigma^2 + epsilon)`` each, to the unregularized level optimum
     on the same active set. The rounds are solved on the working set of the
-    last point (:func:`working_set_rounds`); a round that fails its
-    certificate there is polished in full from the last point
-    (:func:`polish_qp`, phase 2 from ``x0``), and a round the polish cannot
-    certify is not taken. The rounds stop when the point no longer moves.
+    last point (:func:`_rounds`); a round that fails its certificate there
+    is polished in full from the last point (:func:`_polish`, phase 2 from
+    ``x0``), and a round the polish cannot certify is not taken. The rounds
+    stop when the point no longer moves. ``certificate``: what the polish that
+    found ``x`` (for the gradient ``f``) knows of it, handed to the first
+    rounds (see :func:`_rounds`), as a round's polish hands its own to the
+    rounds from its point.
 
     Returns:
         ``(x, iterations, calls, active)``: the point, the polish iterations
@@ -1025,10 +1106,12 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
     active = -1
     left = np.int64(3)
     fx = f  # the gradient of the QP that x solves
+    cert = certificate  # what the polish that found x knows of it
     while left > 0:
-        x, taken, settled, k = working_set_rounds(
-            H, f, C, lo, hi, x, fx, act_tol, regularization, r, left
+        x, taken, settled, k = _rounds(
+            H, f, C, lo, hi, x, fx, act_tol, regularization, r, left, cert
         )
+        cert = _no_certificate()
         calls += taken
         left -= taken
         if taken > 0:
@@ -1040,7 +1123,7 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
         g = f.copy()
         for j in range(r):
             g[j] -= regularization * x[j]
-        xr, code, iters, a2 = polish_qp(H, g, C, lo, hi, x, x0, act_tol, np.int64(8), 20 * n)
+        xr, code, iters, a2, cert = _polish(H, g, C, lo, hi, x, x0, act_tol, np.int64(8), 20 * n)
         used += iters
         if code != POLISH_OK and code != POLISH_ACTIVE_SET:
             break
@@ -1051,3 +1134,25 @@ def unbias_level(H, f, C, lo, hi, x, x0, act_tol, regularization, r):
         if step <= 1e-14 * (1.0 + (np.abs(x).max() if n else 0.0)):
             break
     return x, used, calls, active
+
+
+def polish_level(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, regularization, r):
+    """Polish a QP solver's answer, then remove the Tikhonov bias, in one call.
+
+    :func:`polish_qp` on the answer ``x``; on an exact outcome and
+    ``regularization > 0``, up to three proximal rounds with the same weight,
+    ``f - epsilon [z_j; 0]`` (``z`` the first ``r`` entries, see
+    :func:`unbias_level`), the polish's certificate of a degenerate vertex
+    handed to them (its nonnegative least squares is not solved twice).
+
+    Returns:
+        ``(x_p, code, iterations, active, rounds)``: ``polish_qp``'s first
+        four, the iterations of every round's polish included, and the
+        number of rounds solved (each a QP, see ``unbias_level``).
+    """
+    xp, code, used, active, cert = _polish(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations)
+    calls = 0
+    if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and regularization > 0.0:
+        xp, more, calls, _a = _unbias(H, f, C, lo, hi, xp, x0, act_tol, regularization, r, cert)
+        used += more
+    return xp, code, used, active, calls

@@ -2,8 +2,8 @@
 
 The functions are the numpy reference's own source compiled by numba: the
 reference stays the specification, and the tests cross-check the two on
-random and degenerate QPs. ``polish_qp``, ``working_set_rounds`` and
-``unbias_level`` call the compiled helpers: each code object is compiled with
+random and degenerate QPs. ``polish_qp``, ``working_set_rounds``,
+``unbias_level`` and ``polish_level`` call the compiled helpers: each code object is compiled with
 the reference's globals, the helpers replaced by their compiled twins. The two
 Householder updates and the products and triangular solve of the nonnegative
 least squares' loop are written as loops here (the same arithmetic as the
@@ -21,7 +21,7 @@ from numba import njit
 
 from . import levelqp
 
-__all__ = ["polish_qp", "unbias_level", "working_set_rounds"]
+__all__ = ["polish_level", "polish_qp", "unbias_level", "working_set_rounds"]
 
 
 @njit(cache=True)
@@ -76,13 +76,25 @@ def _residual(A, mu, b, out):
 
 
 @njit(cache=True)
-def _back_substitute(R, b, k, out):
-    """``out[:k] <- R[:k, :k]^-1 b[:k]`` by back substitution, ``R`` upper triangular."""
+def _tail_dual(T, qb, k, out):
+    """``out <- T[k:]^T qb[k:]`` in place (the NNLS dual at a least-squares point)."""
+    n, p = T.shape
+    for c in range(p):
+        out[c] = 0.0
+    for r in range(k, n):
+        b = qb[r]
+        for c in range(p):
+            out[c] += T[r, c] * b
+
+
+@njit(cache=True)
+def _passive_solve(T, cols, qb, k, out):
+    """``out[:k] <- R^-1 qb[:k]`` by back substitution, ``R[i, q] = T[i, cols[q]]``."""
     for i in range(k - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, k):
-            s -= R[i, j] * out[j]
-        out[i] = s / R[i, i]
+        s = qb[i]
+        for q in range(i + 1, k):
+            s -= T[i, cols[q]] * out[q]
+        out[i] = s / T[i, cols[i]]
 
 
 _globals = dict(vars(levelqp))
@@ -90,7 +102,8 @@ _globals["_reflect_rows"] = _reflect_rows
 _globals["_reflect_columns"] = _reflect_columns
 _globals["_transpose_times"] = _transpose_times
 _globals["_residual"] = _residual
-_globals["_back_substitute"] = _back_substitute
+_globals["_tail_dual"] = _tail_dual
+_globals["_passive_solve"] = _passive_solve
 # each compiled with the reference's globals, the helpers before their callers
 for _name in (
     "_working_set_qr",
@@ -98,15 +111,20 @@ for _name in (
     "_append_row",
     "_drop_row",
     "_reflect_symmetric",
-    "_apply_q_matrix",
+    "_q_matrix",
     "_drop_column",
     "_nonnegative_combination",
     "_lower_solve",
     "_upper_solve",
     "_round_certified",
+    "_no_certificate",
+    "_polish",
     "polish_qp",
+    "_rounds",
     "working_set_rounds",
+    "_unbias",
     "unbias_level",
+    "polish_level",
 ):
     _globals[_name] = njit(cache=True)(
         types.FunctionType(getattr(levelqp, _name).__code__, _globals, _name)
@@ -115,3 +133,4 @@ for _name in (
 polish_qp = _globals["polish_qp"]
 working_set_rounds = _globals["working_set_rounds"]
 unbias_level = _globals["unbias_level"]
+polish_level = _globals["polish_level"]

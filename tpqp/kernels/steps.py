@@ -16,7 +16,8 @@ update. With ``kernel="numba"`` that glue is two compiled calls per level:
   rows appended in place, the level's violation for the hard-level check);
 
 and the polish of the solver's answer with its Tikhonov de-bias rounds in one
-call (:func:`polish_level`),
+call (:func:`polish_level`, the compiled
+:func:`tpqp.kernels.levelqp.polish_level`),
 
 plus the held-row checks :func:`held_holds`, :func:`held_include` and
 :func:`held_in_subspace`. The numpy functions of ``tpqp/backends/hqp_.py``
@@ -39,8 +40,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .levelqp import POLISH_ACTIVE_SET, POLISH_OK
-from .levelqp_numba import polish_qp, unbias_level
+from .levelqp_numba import polish_level  # the polish and its de-bias rounds, compiled
 
 __all__ = [
     "PATH_CLOSED",
@@ -395,30 +395,3 @@ def fix_level(
         e = Je @ y_new - be
         residual = (e * e).sum()
     return np.ascontiguousarray(Z), nh, max(np.sqrt(slack), np.sqrt(residual))
-
-
-@njit(cache=True)
-def polish_level(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations, regularization, r):
-    """Polish a QP solver's answer, then remove the Tikhonov bias, in one call.
-
-    ``polish_qp`` on the answer ``x`` (see :mod:`tpqp.kernels.levelqp`); on an
-    exact outcome and ``regularization > 0``, up to three proximal rounds with
-    the same weight, ``f - epsilon [z_j; 0]`` (``z`` the first ``r``
-    entries), solved on the working set of the polished point with one
-    factorization, a round that fails its certificate there polished in full
-    (``unbias_level``); a round that cannot be certified is not taken, and the
-    rounds stop when the point no longer moves (``1e-14`` relative).
-    ``HierarchicalQP._polished`` and ``HierarchicalQP._unbiased`` are the
-    numpy reference.
-
-    Returns:
-        ``(x_p, code, iterations, active, rounds)``: ``polish_qp``'s first
-        four, the iterations of every round's polish included, and the
-        number of rounds solved (each a QP, see ``unbias_level``).
-    """
-    xp, code, used, active = polish_qp(H, f, C, lo, hi, x, x0, act_tol, rounds, iterations)
-    calls = 0
-    if (code == POLISH_OK or code == POLISH_ACTIVE_SET) and regularization > 0.0:
-        xp, more, calls, _a = unbias_level(H, f, C, lo, hi, xp, x0, act_tol, regularization, r)
-        used += more
-    return xp, code, used, active, calls
