@@ -73,7 +73,8 @@ def nnls_problem(rng: np.random.Generator, kind: str, inside: bool):
         grad = A @ weights
     else:
         grad = rng.standard_normal(A.shape[0]) * 10.0 ** rng.uniform(-2, 2)
-    return A, grad, 1.0 + np.abs(grad).max()
+    # C-contiguous, as the callers build it (one compiled signature)
+    return np.ascontiguousarray(A), grad, 1.0 + np.abs(grad).max()
 
 
 def problems(count: int, seed: int):
