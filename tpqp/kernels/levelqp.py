@@ -337,9 +337,13 @@ def _tail_dual(T, qb, k, out):
 
 
 def _passive_solve(T, cols, qb, k, out):
-    """``out[:k] <- R^-1 qb[:k]`` by back substitution, ``R[i, q] = T[i, cols[q]]``."""
-    for i in range(k - 1, -1, -1):
-        out[i] = (qb[i] - T[i, cols[i + 1 : k]] @ out[i + 1 : k]) / T[i, cols[i]]
+    """``out[:k] <- R^-1 qb[:k]``, ``R[i, q] = T[i, cols[q]]`` upper triangular.
+
+    (LU of a triangular matrix is the matrix itself: the same substitution as
+    the compiled twin's loop.)
+    """
+    if k:
+        out[:k] = np.linalg.solve(T[:k][:, cols[:k]], qb[:k])
 
 
 def _drop_column(q, T, cols, qb, k):
