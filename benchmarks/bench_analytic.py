@@ -10,11 +10,19 @@ its compiled level loop (``kernel="numba"``, the default) and with the numpy
 reference loop (``kernel="numpy"``, the code before the kernels); all are
 interleaved in one process, BLAS pinned to one thread, so compare ratios.
 
+The compiled backends run on the levels two ways: built one by one
+(``tpqp.Level``; the backend packs their rows into reused buffers), and the
+same levels from one ``tpqp.level.split_levels`` call (as
+``tpqp.tasks.PriorityStack`` builds them: the backend reads the stacked rows
+as they are, rows ``..., split_levels``).
+
 Also measured: the first-call cost (import of the kernel module and numba's
 cache load, in a fresh process; ``--compile`` also times a compile into an
 empty cache directory), and the per-call overhead of ``tpqp.Solver.solve``
-around the kernel (``validate_hierarchy``, packing into the backend's
-reused buffers, against packing into fresh arrays, ``Solution``).
+around the kernel (``validate_hierarchy``, the split's identity test
+``stacked_source``, packing into the backend's reused buffers, against
+packing into fresh arrays, ``Solution``), and what a new step's
+``split_levels`` costs (stacking the rows, the levels; outside the solve).
 
 Each entry is timed warm (10 calls in a row, per call: the steady state
 of a loop) and cold (its first call after the previous entry's, clock
@@ -26,7 +34,7 @@ reference, preempted mid-call) more than short ones and flatters the
 ratios; ``--clock wall`` uses ``time.perf_counter_ns``.
 
 Usage: python benchmarks/bench_analytic.py [--repeat N] [--seed S] [--compile]
-       [--clock cpu|wall]
+       [--clock cpu|wall] [--n 13|9|6 ...] [--no-first-call]
 """
 
 from __future__ import annotations
@@ -47,8 +55,13 @@ import numpy as np  # noqa: E402
 
 import tpqp  # noqa: E402
 from tpqp.backends.tp_ import pack  # noqa: E402
-from tpqp.level import validate_hierarchy  # noqa: E402
+from tpqp.level import split_levels, validate_hierarchy  # noqa: E402
 from tpqp.solution import Solution  # noqa: E402
+
+try:  # runs against a tree from before the split's fast path too (a before/after pair)
+    from tpqp.level import stacked_source
+except ImportError:
+    stacked_source = None
 
 SIZES = {13: (2, 5, 3, 4, 2), 9: (2, 4, 2, 3, 2), 6: (2, 3, 1, 2, 2)}
 
@@ -65,6 +78,18 @@ def stack(seed: int, n: int = 13) -> list[tpqp.Level]:
         for k, m in enumerate(SIZES[n])
     ]
     return tpqp.with_minimum_velocity(levels)
+
+
+def stacked(levels: list[tpqp.Level]) -> list[tpqp.Level]:
+    """The same levels from one :func:`tpqp.level.split_levels` call (fresh arrays)."""
+    J = np.concatenate([lv.J for lv in levels])
+    V = np.array([np.concatenate([getattr(lv, field) for lv in levels]) for field in FIELDS])
+    return split_levels(
+        J, V, [lv.m for lv in levels], [lv.hard for lv in levels], [lv.name for lv in levels]
+    )
+
+
+FIELDS = ("xdot", "activation", "lower", "upper")
 
 
 def plain_icat(levels, reg_threshold=0.01, reg_max=0.01, eta=1.0):
@@ -169,14 +194,25 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
     for solver in solvers.values():
         solver.backend.warmup()
     calls = {label: (lambda s=s: s.solve(levels)) for label, s in solvers.items()}
+    # the same levels as one split_levels call makes them (PriorityStack's levels)
+    split = stacked(levels)
+    for name in ("tp", "icat"):
+        calls[f"{name} numba, split_levels"] = lambda s=solvers[f"{name} numba"]: s.solve(split)
     calls["plain icat (2 SVDs/level)"] = lambda: plain_icat(levels)
     backend = solvers["icat numba"].backend
     solvers["icat numba"].solve(levels)  # creates the packing buffers of this shape
     (buffers,) = backend._buffers.values()
     kernel = backend._kernel_function()
     out = np.empty(buffers.size)
-    calls["icat numba: kernel alone"] = lambda: kernel(*buffers.args, out)
+    if hasattr(buffers, "tail"):
+        args = (buffers.J, buffers.xdot, buffers.act, *buffers.tail)
+    else:  # the tree before
+        args = buffers.args
+    calls["icat numba: kernel alone"] = lambda: kernel(*args, out)
     calls["  validate_hierarchy"] = lambda: validate_hierarchy(levels)
+    if stacked_source is not None:
+        calls["  stacked_source"] = lambda: stacked_source(split)
+    calls["  split_levels (a new step)"] = lambda: stacked(levels)
     calls["  pack (reused buffers)"] = lambda: (
         np.concatenate([lv.J for lv in levels], out=buffers.J),
         np.concatenate(
@@ -191,6 +227,9 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
         ydot=ydot, backend="icat", options=dict(backend.options), ranks=[0] * len(levels)
     )
     gap = np.abs(solvers["icat numba"].solve(levels).ydot - plain_icat(levels)).max()
+    for name in ("tp", "icat"):  # the split's fast path gives the packing path's answer
+        a, b = (solvers[f"{name} numba"].solve(lv).ydot for lv in (levels, split))
+        assert np.array_equal(a, b), f"{name}: split_levels changed the answer"
     times, cold = interleaved(calls, repeat, CLOCK[clock])
     base = float(np.median(times["plain icat (2 SVDs/level)"]))
     base_cold = float(np.median(cold["plain icat (2 SVDs/level)"]))
@@ -221,9 +260,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--compile", action="store_true", help="also time a compile")
     parser.add_argument("--clock", choices=sorted(CLOCK), default="cpu")
+    parser.add_argument(
+        "--n", type=int, action="append", choices=sorted(SIZES), help="only these stacks"
+    )
+    parser.add_argument("--no-first-call", action="store_true", help="skip the fresh process")
     args = parser.parse_args()
-    first_call(args.compile)
-    for n in SIZES:
+    if not args.no_first_call:
+        first_call(args.compile)
+    for n in args.n or SIZES:
         run_stack(n, args.seed, args.repeat, args.clock)
 
 

@@ -41,6 +41,8 @@ __all__ = [
     "minimum_velocity_level",
     "split_checked",
     "split_levels",
+    "stacked_source",
+    "StackedRows",
     "validate_hierarchy",
     "with_minimum_velocity",
 ]
@@ -184,7 +186,7 @@ class Level:
         n: number of variables (size of ``ydot``).
     """
 
-    __slots__ = ("J", "xdot", "activation", "lower", "upper", "hard", "name", "m", "n")
+    __slots__ = ("J", "xdot", "activation", "lower", "upper", "hard", "name", "m", "n", "_stack")
 
     J: NDArray[np.float64]
     xdot: NDArray[np.float64]
@@ -195,6 +197,7 @@ class Level:
     name: str
     m: int
     n: int
+    _stack: StackedRows | None  # the split that made it (None: built alone)
 
     def __init__(
         self,
@@ -290,6 +293,7 @@ class Level:
         m, n = J.shape
         _set(self, "m", m)
         _set(self, "n", n)
+        _set(self, "_stack", None)  # built alone: no stacked source (see stacked_source)
 
     @classmethod
     def from_arrays(
@@ -476,6 +480,19 @@ def split_levels(
     fields are views of them (contiguous), so the caller must hand over
     arrays it created for this purpose and keep no writeable view.
 
+    This is also the fast way into a solve. The levels remember the stacked
+    arrays they are views of, and a backend given exactly these levels, all
+    of them and in this order (the list returned, or a copy of it), reads
+    ``J`` and ``V`` as they are instead of concatenating the levels' rows
+    again (``tp``, ``icat``, the ``hqp`` cascades): a control loop that
+    stacks its tasks' rows itself and calls ``split_levels`` once per step
+    gets that path, as :class:`tpqp.tasks.PriorityStack` does. Any other
+    sequence (levels of two calls mixed, reordered, one left out or given
+    twice, a level added, levels built one by one) is packed as before, with
+    the same answer. The answer cannot be stale: a level's fields cannot be
+    reassigned and its arrays are read-only views of the very memory the
+    fast path reads, and a new call (a new step) gives new arrays.
+
     Args:
         J: every level's Jacobian stacked, float64 C-contiguous, shape (M, n).
         V: ``(xdot, activation, lower, upper)`` of every row, float64
@@ -554,12 +571,15 @@ def split_checked(
     if not values_checked and not _values_ok(J, V):
         for rows, flag, name in zip(slices, hard, names, strict=True):  # the first bad one raises
             Level(J[rows], V[0, rows], V[1, rows], V[2, rows], V[3, rows], flag, name)
+    stack = StackedRows(J, V)  # before the freeze: its views stay writeable (see there)
     J.flags.writeable = False
     V.flags.writeable = False
     xdot, activation, lower, upper = V
     n = J.shape[1]
     levels: list[Level] = []
     append = levels.append
+    views: list[NDArray[np.float64]] = []
+    view = views.append
     for rows, flag, name in zip(slices, hard, names, strict=True):
         level = _Unfrozen(
             J[rows],
@@ -571,10 +591,74 @@ def split_checked(
             name,
             rows.stop - rows.start,
             n,
+            stack,
         )
         level.__class__ = Level  # type: ignore[assignment]  # same slots: see _Unfrozen
+        view(level.J)
         append(cast(Level, level))
+    stack.views = views
     return levels
+
+
+class StackedRows:
+    """The stacked arrays the levels of one :func:`split_checked` call are views of.
+
+    Each of those levels holds it (privately); :func:`stacked_source` gives it
+    back for a sequence that is exactly these levels, in order. Backends
+    then read the rows from here instead of concatenating them.
+
+    The arrays here are views of the same memory as the levels' fields, made
+    before :func:`split_checked` turned the stacked arrays read-only, so they
+    are writeable: the compiled kernels (numba) take them as the same types
+    as the buffers they pack levels into, where read-only arrays would make
+    numba compile every kernel a second time. Nothing writes to them: the
+    kernels only read their inputs (tests/test_stacked.py checks that the
+    levels are unchanged by every solve), and nothing outside the backends
+    sees this object.
+
+    Attributes:
+        J: every level's Jacobian stacked, shape (M, n), C-contiguous.
+        xdot, activation, lower, upper: the row vectors, shape (M,) each,
+            C-contiguous (rows of the stacked ``V``).
+        n: number of variables.
+        views: each level's ``J``, in order: the levels' identity (a level's
+            ``J`` is a view made for it alone and its fields cannot be
+            reassigned).
+    """
+
+    __slots__ = ("J", "xdot", "activation", "lower", "upper", "n", "views")
+
+    def __init__(self, J: NDArray[np.float64], V: NDArray[np.float64]) -> None:
+        self.J = J.view()
+        self.xdot, self.activation, self.lower, self.upper = V.view()
+        self.n: int = J.shape[1]
+        self.views: list[NDArray[np.float64]] = []
+
+
+def stacked_source(levels: Sequence[Level]) -> StackedRows | None:
+    """The stacked arrays ``levels`` are views of, if they are one split's levels in order.
+
+    ``levels`` must be exactly the levels one :func:`split_levels` (or
+    :func:`split_checked`) call returned: all of them, in their order, each
+    once. Then the rows of level ``k`` are rows ``offsets[k]:offsets[k + 1]``
+    of the returned arrays, ``offsets`` the running sum of the levels'
+    ``m``. Anything else (levels built one by one, levels of two calls, out of
+    order, one missing or repeated, not a Level) gives None: the caller packs
+    the levels itself. The test is one identity comparison per level.
+    """
+    try:
+        stack = levels[0]._stack
+        if stack is None:
+            return None
+        views = stack.views
+        if len(levels) != len(views):
+            return None
+        for level, J in zip(levels, views, strict=True):
+            if level.J is not J:
+                return None
+    except (AttributeError, IndexError, KeyError, TypeError):
+        return None  # not a sequence of levels: validate_hierarchy says why
+    return stack
 
 
 class _Unfrozen:
@@ -599,6 +683,7 @@ class _Unfrozen:
         name: str,
         m: int,
         n: int,
+        stack: StackedRows,
     ) -> None:
         self.J = J
         self.xdot = xdot
@@ -609,6 +694,7 @@ class _Unfrozen:
         self.name = name
         self.m = m
         self.n = n
+        self._stack = stack
 
 
 def validate_hierarchy(levels: Sequence[Level]) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -184,6 +185,28 @@ class Solution:
     extras: dict[str, Any] = field(default_factory=dict)
     _levels: Sequence[Level] = field(default=(), repr=False, compare=False)
 
+    @classmethod
+    def _solved(
+        cls, ydot: NDArray[np.float64], backend: str, options: dict[str, Any], ranks: list[Any]
+    ) -> Solution:
+        """``Solution(ydot=ydot, backend=backend, options=options, ranks=ranks)``, faster.
+
+        The hot path of the compiled backends: the instance's fields are set
+        from one copy of the defaults (:data:`_DEFAULTS`, read from the
+        dataclass's own fields) instead of by the generated ``__init__``,
+        about half its cost. Same object: tests/test_stacked.py compares the
+        two.
+        """
+        solution = _new(cls)
+        fields = _DEFAULTS.copy()
+        fields["ydot"] = ydot
+        fields["backend"] = backend
+        fields["options"] = options
+        fields["ranks"] = ranks
+        fields["extras"] = {}
+        solution.__dict__ = fields
+        return solution
+
     @property
     def ok(self) -> bool:
         """True when the status is solved and ``ydot`` is finite."""
@@ -213,3 +236,11 @@ class Solution:
             for d in self.levels
         ]
         return "\n".join([head, *rows])
+
+
+_new = object.__new__
+#: every field's default but those without one or with a factory, which
+#: :meth:`Solution._solved` sets (tests/test_stacked.py checks that it sets them all)
+_DEFAULTS: dict[str, Any] = {
+    f.name: f.default for f in dataclasses.fields(Solution) if f.default is not dataclasses.MISSING
+}

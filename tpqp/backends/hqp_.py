@@ -61,7 +61,7 @@ import numpy as np
 from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError
 from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP, unbias_level
-from ..level import Level
+from ..level import Level, stacked_source
 from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
@@ -836,27 +836,36 @@ class HierarchicalQP(Backend):
         """The levels packed for :func:`tpqp.kernels.cascade.run_cascade`.
 
         ``(J, lower, upper, activation, offsets, hard, order, order_list)``: the
-        rows stacked (one ``np.concatenate`` each: the levels' arrays are float64
-        already), the level boundaries, the hard flags and the solve order (hard
-        levels first) as arrays and as a list. The structure part (every level's
-        row count and hardness) is kept from the last solve: a control loop solves
-        the same structure at every step.
+        rows stacked, the level boundaries, the hard flags and the solve order
+        (hard levels first) as arrays and as a list. The rows of one
+        :func:`~tpqp.level.split_levels` call's levels, all of them in order
+        (:func:`~tpqp.level.stacked_source`), are its stacked arrays as they
+        are; other levels are concatenated (one ``np.concatenate`` per field:
+        the levels' arrays are float64 already). The structure part (every
+        level's row count and hardness) is kept from the last solve: a control
+        loop solves the same structure at every step.
         """
-        key = tuple((lv.m, lv.hard) for lv in levels)
+        # one int per level: its row count, or its complement (< 0) for a hard level
+        key = tuple([~lv.m if lv.hard else lv.m for lv in levels])
         cached = getattr(self, "_structure", None)
         if cached is None or cached[0] != key:
             count = len(levels)
+            sizes = [~m if m < 0 else m for m in key]
             offsets = np.zeros(count + 1, dtype=np.int64)
-            np.cumsum([m for m, _ in key], out=offsets[1:])
-            hard = np.array([h for _, h in key], dtype=np.bool_)
-            order_list = [k for k in range(count) if key[k][1]]
-            order_list += [k for k in range(count) if not key[k][1]]
+            np.cumsum(sizes, out=offsets[1:])
+            hard = np.array([m < 0 for m in key], dtype=np.bool_)
+            order_list = [k for k in range(count) if key[k] < 0]
+            order_list += [k for k in range(count) if key[k] >= 0]
             order = np.array(order_list, dtype=np.int64)
             cached = self._structure = (key, offsets, hard, order, order_list)
         _, offsets, hard, order, order_list = cached
         if not levels:
             empty = np.zeros(0)
             return np.zeros((0, n)), empty, empty, empty, offsets, hard, order, order_list
+        stack = stacked_source(levels)
+        if stack is not None:
+            J, lo, hi, act = stack.J, stack.lower, stack.upper, stack.activation
+            return J, lo, hi, act, offsets, hard, order, order_list
         J = np.concatenate([lv.J for lv in levels])
         lo = np.concatenate([lv.lower for lv in levels])
         hi = np.concatenate([lv.upper for lv in levels])

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError, SolverFailed, TpqpError
-from ..level import Level, as_hierarchy, validate_hierarchy
+from ..level import Level, StackedRows, as_hierarchy, stacked_source, validate_hierarchy
 from ..profiles import Profile, get_profile
 from ..solution import Solution, Status, all_finite
 
@@ -113,6 +113,17 @@ class Backend:
         """Solve a validated hierarchy of ``n`` variables."""
         raise NotImplementedError
 
+    def _solve_stacked(self, levels: Sequence[Level], stack: StackedRows) -> Solution:
+        """:meth:`solve` for the levels of one split, all of them in order.
+
+        :class:`Solver` calls this when :func:`~tpqp.level.stacked_source`
+        found ``stack``, the stacked rows ``levels`` are views of (which is
+        also their validation: one split's levels share one ``n``). A backend
+        that reads the stacked rows directly overrides it; by default, this
+        is ``solve(levels, stack.n)``.
+        """
+        return self.solve(levels, stack.n)
+
 
 def check_profile(profile: Profile, owner: str) -> None:
     """Refuse a :class:`~tpqp.profiles.Profile` whose numbers cannot be used.
@@ -198,6 +209,8 @@ class BackendSpec:
 
 
 _REGISTRY: dict[str, BackendSpec] = {}
+_SOLVED = Status.SOLVED  # a module global: Solver.solve reads it at every call
+_clock = time.perf_counter
 
 
 def register_backend(spec: BackendSpec) -> BackendSpec:
@@ -310,15 +323,23 @@ class Solver:
         """
         if type(levels) is not list and type(levels) is not tuple:
             levels, n = as_hierarchy(levels)  # a generator is read once, into a list
+            stack = None
         else:
-            n = validate_hierarchy(levels)
-        start = time.perf_counter()
-        solution = self.backend.solve(levels, n)
-        solution.solve_time = time.perf_counter() - start
+            # one split's levels, in order, are a valid hierarchy: no second loop over them
+            stack = stacked_source(levels)
+            n = validate_hierarchy(levels) if stack is None else stack.n
+        start = _clock()
+        if stack is None:
+            solution = self.backend.solve(levels, n)
+        else:
+            solution = self.backend._solve_stacked(levels, stack)
+        solution.solve_time = _clock() - start
         solution._levels = levels
-        if solution.status is Status.SOLVED and not all_finite(solution.ydot):
+        if solution.status is _SOLVED:
+            if all_finite(solution.ydot):
+                return solution
             solution.status = Status.NON_FINITE
-        if solution.status is not Status.SOLVED and self.on_failure == "raise":
+        if self.on_failure == "raise":
             where = "" if solution.failed_level is None else f" at level {solution.failed_level}"
             by = f" ({solution.solver}: {solution.native_status})" if solution.solver else ""
             raise SolverFailed(

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..level import Level
+from ..level import Level, StackedRows, stacked_source
 from ..linalg import frobenius_norm, raised_cosine
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
@@ -79,11 +79,11 @@ class PackBuffers:
         offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, int64.
         limit: the largest ``|J_ij|`` the backend accepts for this shape.
         size: entries of the kernel's output, ``2 n + L + 1``.
-        args: every argument of the kernel but its output, in its order
-            (built once: the hot path makes one call with them).
+        tail: the kernel's arguments after ``(J, xdot, act)`` but its output,
+            in its order (built once: the hot path makes one call with them).
     """
 
-    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit", "size", "args")
+    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit", "size", "tail")
 
     def __init__(
         self, n: int, rows: Sequence[int], limit: float, parameters: tuple[Any, ...] = ()
@@ -97,7 +97,7 @@ class PackBuffers:
         self.limit = limit
         self.size = 2 * n + len(rows) + 1
         # prefix = L: the kernel's partial answer is unused on this path
-        self.args = (self.J, self.xdot, self.act, self.offsets, n, *parameters, len(rows), limit)
+        self.tail = (self.offsets, n, *parameters, len(rows), limit)
 
 
 class AnalyticCascade(Backend):
@@ -239,12 +239,18 @@ class AnalyticCascade(Backend):
             The solution with each level's rank; status ``FAILED`` (with the
             reason) when the cascade refuses the rows or LAPACK does not converge.
         """
+        stack = stacked_source(levels)
         if self.kernel == "numba":
-            return self._solve_compiled(levels, n)  # hard levels too: it sends them on
+            return self._solve_compiled(levels, n, stack)  # hard levels too: it sends them on
         for level in levels:
             if level.hard:
                 return self._solve_hard(levels, n)
-        J, xdot, act, offsets = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
+        if stack is None:
+            J, xdot, act, offsets = pack([(lv.J, lv.xdot, lv.activation) for lv in levels], n)
+        else:  # one split's levels in order: its stacked rows are the packed rows
+            J, xdot, act = stack.J, stack.xdot, stack.activation
+            offsets = np.zeros(len(levels) + 1, dtype=np.int64)
+            np.cumsum([lv.m for lv in levels], out=offsets[1:])
         refused = self._precheck(J, levels)
         if refused is not None:
             return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
@@ -256,8 +262,22 @@ class AnalyticCascade(Backend):
             ydot=rho, backend=self.name, options=dict(self.options), ranks=ranks.tolist()
         )
 
-    def _solve_compiled(self, levels: Sequence[Level], n: int) -> Solution:
-        """The hot path of a soft hierarchy: pack into reused buffers, one kernel call.
+    def _solve_stacked(self, levels: Sequence[Level], stack: StackedRows) -> Solution:
+        """:meth:`solve` for one split's levels in order (``stack``: their stacked rows)."""
+        if self.kernel == "numba":
+            return self._solve_compiled(levels, stack.n, stack)
+        return self.solve(levels, stack.n)
+
+    def _solve_compiled(
+        self, levels: Sequence[Level], n: int, stack: StackedRows | None
+    ) -> Solution:
+        """The hot path of a soft hierarchy: one kernel call on the stacked rows.
+
+        ``stack``: the stacked rows ``levels`` are views of, from
+        :func:`~tpqp.level.stacked_source` (levels from one
+        :func:`~tpqp.level.split_levels` call, in order), passed to the
+        kernel as they are; None: the levels are packed into reused buffers
+        first.
 
         The levels were validated when they were built (``Level``) and by
         :class:`~tpqp.Solver` (one ``n``): nothing is checked again here
@@ -275,24 +295,26 @@ class AnalyticCascade(Backend):
             if -1 in key[2:]:
                 return self._solve_hard(levels, n)
             buffers = self._new_buffers(key)
-        np.concatenate([lv.J for lv in levels], out=buffers.J)
-        np.concatenate(
-            [lv.xdot for lv in levels] + [lv.activation for lv in levels], out=buffers.vectors
-        )
         out = np.empty(buffers.size)
+        if stack is None:
+            np.concatenate([lv.J for lv in levels], out=buffers.J)
+            np.concatenate(
+                [lv.xdot for lv in levels] + [lv.activation for lv in levels], out=buffers.vectors
+            )
+            J, xdot, act = buffers.J, buffers.xdot, buffers.act
+        else:
+            J, xdot, act = stack.J, stack.xdot, stack.activation
         try:
-            self._compiled(*buffers.args, out)
+            self._compiled(J, xdot, act, *buffers.tail, out)
         except np.linalg.LinAlgError as exc:  # LAPACK did not converge
             return self._failure(levels, n, Status.FAILED, f"LAPACK: {exc}")
-        if out[-1] > buffers.limit:
-            refused = self._precheck(buffers.J, levels)
+        values = out.tolist()  # Python floats once: the limit test and the ranks read them
+        if values[-1] > buffers.limit:
+            refused = self._precheck(J, levels)
             if refused is not None:
                 return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
-        return Solution(
-            ydot=out[:n],
-            backend=self.name,
-            options=dict(self.options),
-            ranks=out[2 * n : buffers.size - 1].astype(np.int64).tolist(),
+        return Solution._solved(
+            out[:n], self.name, dict(self.options), [int(r) for r in values[2 * n : -1]]
         )
 
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
