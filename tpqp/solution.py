@@ -51,9 +51,6 @@ def stable_norm(x: NDArray[np.float64]) -> float:
     return scale * math.sqrt(float(y @ y))
 
 
-_FLOAT64 = np.dtype(np.float64)
-
-
 def all_finite(x: NDArray[np.float64]) -> bool:
     """Every entry of ``x`` is finite (one sum; the exact test only if the sum is not finite).
 
@@ -61,9 +58,10 @@ def all_finite(x: NDArray[np.float64]) -> bool:
     1.8e308); NaN or infinity anywhere makes it NaN or infinity. Only when
     the sum is not finite is the entry-by-entry test run. A short float64
     vector (the answer of a control step) is summed as Python floats, a third
-    of the cost of numpy's reduction.
+    of the cost of numpy's reduction (any float dtype: an array numba returns
+    has a float64 dtype equal to, but not the same object as, numpy's own).
     """
-    if type(x) is np.ndarray and x.dtype is _FLOAT64 and x.size <= 64:
+    if type(x) is np.ndarray and x.size <= 64 and x.dtype.kind == "f":
         if math.isfinite(sum(x.tolist())):
             return True
         return bool(np.isfinite(x).all())

@@ -723,23 +723,14 @@ class HierarchicalQP(Backend):
         the polish are overhead (the active set is the solver, all of it is QP
         time).
         """
-        from ..kernels import cascade as kc
-
         run = self._compiled_kernel()
-        name = str(self.compiled_solver)
         if self._qp_settings is None:
-            self._qp_settings = kc.solver_settings(name, self.profile)
-            self._path_names = {
-                code: text.format(solver=name) for code, text in kc.PATH_NAMES.items()
-            }
+            self._call_constants()
+        kc, name, numbers, solver = self._constants
         J, lo, hi, act, offsets, hard, order, order_list = self._packed(levels, n)
-        act_tol = max(100 * self.profile.tol, 1e-9)
-        held_tol = 100 * self.profile.tol + 1e-9
         y, status, failed, value, ranks, paths, calls, qp_time, polish = run(
-            J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
-            bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
-            float(self.profile.certify_tol), self._deadline - time.perf_counter(),
-            kc.SOLVER_CODES[name], self._qp_settings,
+            J, lo, hi, act, offsets, hard, order, *numbers,
+            self._deadline - time.perf_counter(), *solver,
         )  # fmt: skip
         # Python numbers once (tolist), not a numpy scalar per field; a level
         # whose start is a degenerate vertex was solved by the active set
@@ -782,7 +773,7 @@ class HierarchicalQP(Backend):
             return solution
         names = self._path_names
         extras: dict[str, Any] = {
-            "paths": [names[p] for p in paths.tolist()],
+            "paths": [names[p] for p in path_list],
             "order": list(order_list),
             "fallbacks": [],
             "polish": records,
@@ -822,15 +813,37 @@ class HierarchicalQP(Backend):
                 extras=extras,
             )
         extras["regularization"] = self.regularization
-        return Solution(
-            ydot=y,
-            backend=self.name,
-            options=dict(self.options),
-            ranks=rank_list,
-            qp_time=float(qp_time),
-            qp_calls=int(calls),
-            extras=extras,
+        solution = Solution._solved(y, self.name, dict(self.options), rank_list)
+        solution.qp_time = float(qp_time)
+        solution.qp_calls = int(calls)
+        solution.extras = extras
+        return solution
+
+    def _call_constants(self) -> None:
+        """What every compiled solve passes on unchanged, computed at the first one.
+
+        ``_constants``: the cascade module, the C solver's name, the options as
+        the kernel's Python floats and bool, in its order (``rtol`` to
+        ``certify_tol``; fixed once the backend is built: :meth:`check_options`
+        validated them), and its last two arguments (the solver's code and
+        settings buffer). Also the settings and the path names.
+        """
+        from ..kernels import cascade as kc
+
+        name = str(self.compiled_solver)
+        self._qp_settings = kc.solver_settings(name, self.profile)
+        self._path_names = {code: text.format(solver=name) for code, text in kc.PATH_NAMES.items()}
+        tol = self.profile.tol
+        numbers = (
+            float(self.rtol),
+            float(self.regularization),
+            bool(self.weighted),
+            float(self.hold_margin),
+            float(max(100 * tol, 1e-9)),  # act_tol: rows this close to a bound start active
+            float(100 * tol + 1e-9),  # held_tol: how far a QP answer may leave a held row
+            float(self.profile.certify_tol),
         )
+        self._constants = (kc, name, numbers, (kc.SOLVER_CODES[name], self._qp_settings))
 
     def _packed(self, levels: Sequence[Level], n: int) -> tuple[Any, ...]:
         """The levels packed for :func:`tpqp.kernels.cascade.run_cascade`.
