@@ -103,6 +103,24 @@ def _fields(level: Level) -> tuple:
     return (*arrays, level.hard, level.name)
 
 
+def test_the_kernels_see_the_split_as_they_see_packed_rows():
+    # writeable views of the stacked arrays: numba would compile every kernel once more
+    # for read-only arrays (another type)
+    from tpqp.kernels import analytic
+
+    one = tpqp.problems.activated_stack(np.random.default_rng(7), n=5)
+    split = split_copy(one)
+    stack = stacked_source(split)
+    for array in (stack.J, stack.xdot, stack.activation, stack.lower, stack.upper):
+        assert array.flags.writeable and array.flags.c_contiguous
+    for name, kernel in (("tp", analytic.tp_cascade), ("icat", analytic.icat_cascade)):
+        solver = tpqp.Solver(name)
+        solver.solve(one)
+        compiled = list(kernel.signatures)
+        solver.solve(split)
+        assert kernel.signatures == compiled, name
+
+
 def test_a_split_level_remembers_its_split_and_a_pickled_one_does_not():
     import copy
     import pickle

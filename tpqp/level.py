@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable, Sequence
+from operator import attrgetter, is_
 from typing import Any, cast
 
 import numpy as np
@@ -629,8 +630,9 @@ class StackedRows:
     __slots__ = ("J", "xdot", "activation", "lower", "upper", "n", "views")
 
     def __init__(self, J: NDArray[np.float64], V: NDArray[np.float64]) -> None:
+        # views made before split_checked freezes J and V: they stay writeable
         self.J = J.view()
-        self.xdot, self.activation, self.lower, self.upper = V.view()
+        self.xdot, self.activation, self.lower, self.upper = V
         self.n: int = J.shape[1]
         self.views: list[NDArray[np.float64]] = []
 
@@ -651,14 +653,15 @@ def stacked_source(levels: Sequence[Level]) -> StackedRows | None:
         if stack is None:
             return None
         views = stack.views
-        if len(levels) != len(views):
-            return None
-        for level, J in zip(levels, views, strict=True):
-            if level.J is not J:
-                return None
+        # every level's J is the split's view of its rows: one identity test each
+        if len(levels) == len(views) and all(map(is_, map(_jacobian_of, levels), views)):
+            return stack
     except (AttributeError, IndexError, KeyError, TypeError):
-        return None  # not a sequence of levels: validate_hierarchy says why
-    return stack
+        pass  # not a sequence of levels: validate_hierarchy says why
+    return None
+
+
+_jacobian_of = attrgetter("J")
 
 
 class _Unfrozen:

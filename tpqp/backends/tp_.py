@@ -313,9 +313,8 @@ class AnalyticCascade(Backend):
             refused = self._precheck(J, levels)
             if refused is not None:
                 return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
-        return Solution._solved(
-            out[:n], self.name, dict(self.options), [int(r) for r in values[2 * n : -1]]
-        )
+        ranks = list(map(int, values[2 * n : -1]))
+        return Solution._solved(out[:n], self.name, self.options.copy(), ranks)
 
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
         if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
