@@ -61,7 +61,7 @@ import numpy as np
 from .._util import module_available
 from ..exceptions import BackendNotFound, ProblemError
 from ..kernels.levelqp import POLISH_CODES, POLISH_EXACT, LevelQP, unbias_level
-from ..level import Level
+from ..level import Level, stacked_source
 from ..qp import EXACT_SOLVERS, SOLVER_MODULES, UNCONVERGED, QPResult, QPSolver
 from ..solution import Solution, Status
 from .registry import Backend, BackendSpec, register_backend
@@ -723,23 +723,14 @@ class HierarchicalQP(Backend):
         the polish are overhead (the active set is the solver, all of it is QP
         time).
         """
-        from ..kernels import cascade as kc
-
         run = self._compiled_kernel()
-        name = str(self.compiled_solver)
         if self._qp_settings is None:
-            self._qp_settings = kc.solver_settings(name, self.profile)
-            self._path_names = {
-                code: text.format(solver=name) for code, text in kc.PATH_NAMES.items()
-            }
+            self._call_constants()
+        kc, name, numbers, solver = self._constants
         J, lo, hi, act, offsets, hard, order, order_list = self._packed(levels, n)
-        act_tol = max(100 * self.profile.tol, 1e-9)
-        held_tol = 100 * self.profile.tol + 1e-9
         y, status, failed, value, ranks, paths, calls, qp_time, polish = run(
-            J, lo, hi, act, offsets, hard, order, float(self.rtol), float(self.regularization),
-            bool(self.weighted), float(self.hold_margin), float(act_tol), float(held_tol),
-            float(self.profile.certify_tol), self._deadline - time.perf_counter(),
-            kc.SOLVER_CODES[name], self._qp_settings,
+            J, lo, hi, act, offsets, hard, order, *numbers,
+            self._deadline - time.perf_counter(), *solver,
         )  # fmt: skip
         # Python numbers once (tolist), not a numpy scalar per field; a level
         # whose start is a degenerate vertex was solved by the active set
@@ -782,7 +773,7 @@ class HierarchicalQP(Backend):
             return solution
         names = self._path_names
         extras: dict[str, Any] = {
-            "paths": [names[p] for p in paths.tolist()],
+            "paths": [names[p] for p in path_list],
             "order": list(order_list),
             "fallbacks": [],
             "polish": records,
@@ -822,41 +813,72 @@ class HierarchicalQP(Backend):
                 extras=extras,
             )
         extras["regularization"] = self.regularization
-        return Solution(
-            ydot=y,
-            backend=self.name,
-            options=dict(self.options),
-            ranks=rank_list,
-            qp_time=float(qp_time),
-            qp_calls=int(calls),
-            extras=extras,
+        solution = Solution._solved(y, self.name, dict(self.options), rank_list)
+        solution.qp_time = float(qp_time)
+        solution.qp_calls = int(calls)
+        solution.extras = extras
+        return solution
+
+    def _call_constants(self) -> None:
+        """What every compiled solve passes on unchanged, computed at the first one.
+
+        ``_constants``: the cascade module, the C solver's name, the options as
+        the kernel's Python floats and bool, in its order (``rtol`` to
+        ``certify_tol``; fixed once the backend is built: :meth:`check_options`
+        validated them), and its last two arguments (the solver's code and
+        settings buffer). Also the settings and the path names.
+        """
+        from ..kernels import cascade as kc
+
+        name = str(self.compiled_solver)
+        self._qp_settings = kc.solver_settings(name, self.profile)
+        self._path_names = {code: text.format(solver=name) for code, text in kc.PATH_NAMES.items()}
+        tol = self.profile.tol
+        numbers = (
+            float(self.rtol),
+            float(self.regularization),
+            bool(self.weighted),
+            float(self.hold_margin),
+            float(max(100 * tol, 1e-9)),  # act_tol: rows this close to a bound start active
+            float(100 * tol + 1e-9),  # held_tol: how far a QP answer may leave a held row
+            float(self.profile.certify_tol),
         )
+        self._constants = (kc, name, numbers, (kc.SOLVER_CODES[name], self._qp_settings))
 
     def _packed(self, levels: Sequence[Level], n: int) -> tuple[Any, ...]:
         """The levels packed for :func:`tpqp.kernels.cascade.run_cascade`.
 
         ``(J, lower, upper, activation, offsets, hard, order, order_list)``: the
-        rows stacked (one ``np.concatenate`` each: the levels' arrays are float64
-        already), the level boundaries, the hard flags and the solve order (hard
-        levels first) as arrays and as a list. The structure part (every level's
-        row count and hardness) is kept from the last solve: a control loop solves
-        the same structure at every step.
+        rows stacked, the level boundaries, the hard flags and the solve order
+        (hard levels first) as arrays and as a list. The rows of one
+        :func:`~tpqp.level.split_levels` call's levels, all of them in order
+        (:func:`~tpqp.level.stacked_source`), are its stacked arrays as they
+        are; other levels are concatenated (one ``np.concatenate`` per field:
+        the levels' arrays are float64 already). The structure part (every
+        level's row count and hardness) is kept from the last solve: a control
+        loop solves the same structure at every step.
         """
-        key = tuple((lv.m, lv.hard) for lv in levels)
+        # one int per level: its row count, or its complement (< 0) for a hard level
+        key = tuple([~lv.m if lv.hard else lv.m for lv in levels])
         cached = getattr(self, "_structure", None)
         if cached is None or cached[0] != key:
             count = len(levels)
+            sizes = [~m if m < 0 else m for m in key]
             offsets = np.zeros(count + 1, dtype=np.int64)
-            np.cumsum([m for m, _ in key], out=offsets[1:])
-            hard = np.array([h for _, h in key], dtype=np.bool_)
-            order_list = [k for k in range(count) if key[k][1]]
-            order_list += [k for k in range(count) if not key[k][1]]
+            np.cumsum(sizes, out=offsets[1:])
+            hard = np.array([m < 0 for m in key], dtype=np.bool_)
+            order_list = [k for k in range(count) if key[k] < 0]
+            order_list += [k for k in range(count) if key[k] >= 0]
             order = np.array(order_list, dtype=np.int64)
             cached = self._structure = (key, offsets, hard, order, order_list)
         _, offsets, hard, order, order_list = cached
         if not levels:
             empty = np.zeros(0)
             return np.zeros((0, n)), empty, empty, empty, offsets, hard, order, order_list
+        stack = stacked_source(levels)
+        if stack is not None:
+            J, lo, hi, act = stack.J, stack.lower, stack.upper, stack.activation
+            return J, lo, hi, act, offsets, hard, order, order_list
         J = np.concatenate([lv.J for lv in levels])
         lo = np.concatenate([lv.lower for lv in levels])
         hi = np.concatenate([lv.upper for lv in levels])
