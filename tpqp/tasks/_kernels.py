@@ -158,6 +158,20 @@ def _rate_norm(V: np.ndarray, first: int, stop: int) -> float:
 
 
 @njit(cache=True)
+def _saturate(V: np.ndarray, first: int, stop: int, max_rate: float) -> None:
+    """Scale the rates ``V[0, first:stop]`` down to the norm ``max_rate`` if above it.
+
+    ``Task``'s rate saturation, with the same operations (``inf``: none).
+    """
+    if max_rate < math.inf:
+        norm = _rate_norm(V, first, stop)
+        if norm > max_rate:
+            scale = max_rate / norm
+            for i in range(first, stop):
+                V[0, i] = V[0, i] * scale
+
+
+@njit(cache=True)
 def stack_rows(
     J: np.ndarray,
     X: np.ndarray,
@@ -204,12 +218,7 @@ def stack_rows(
                     V[0, i] = gain * (X[target + i] - X[i])
                 else:
                     V[0, i] = X[target + i]
-            if max_rate < inf:
-                norm = _rate_norm(V, first, stop)
-                if norm > max_rate:
-                    scale = max_rate / norm
-                    for i in range(first, stop):
-                        V[0, i] = V[0, i] * scale
+            _saturate(V, first, stop, max_rate)
             for i in range(first, stop):
                 V[1, i] = 1.0 * transition
                 V[2, i] = V[0, i]
@@ -243,12 +252,8 @@ def stack_rows(
             rate = V[0, first]
             rate = rate if rate < max_rate else max_rate  # min(max_rate, rate)
             V[0, first] = rate if rate > -max_rate else -max_rate  # max(-max_rate, rate)
-        elif max_rate < inf:
-            norm = _rate_norm(V, first, stop)
-            if norm > max_rate:
-                scale = max_rate / norm
-                for i in range(first, stop):
-                    V[0, i] = V[0, i] * scale
+        else:
+            _saturate(V, first, stop, max_rate)
     return rows_valid(J, V)
 
 
