@@ -182,10 +182,17 @@ class Solution:
     qp_calls: int = 0
     extras: dict[str, Any] = field(default_factory=dict)
     _levels: Sequence[Level] = field(default=(), repr=False, compare=False)
+    #: the backend tested every entry of ``ydot`` finite (``Solver.solve`` then skips it)
+    _finite: bool = field(default=False, repr=False, compare=False)
 
     @classmethod
     def _solved(
-        cls, ydot: NDArray[np.float64], backend: str, options: dict[str, Any], ranks: list[Any]
+        cls,
+        ydot: NDArray[np.float64],
+        backend: str,
+        options: dict[str, Any],
+        ranks: list[Any],
+        finite: bool = False,
     ) -> Solution:
         """``Solution(ydot=ydot, backend=backend, options=options, ranks=ranks)``, faster.
 
@@ -193,7 +200,7 @@ class Solution:
         from one copy of the defaults (:data:`_DEFAULTS`, read from the
         dataclass's own fields) instead of by the generated ``__init__``,
         about half its cost. Same object: tests/test_stacked.py compares the
-        two.
+        two. ``finite``: the caller tested every entry of ``ydot`` finite.
         """
         solution = _new(cls)
         fields = _DEFAULTS.copy()
@@ -202,6 +209,7 @@ class Solution:
         fields["options"] = options
         fields["ranks"] = ranks
         fields["extras"] = {}
+        fields["_finite"] = finite
         solution.__dict__ = fields
         return solution
 

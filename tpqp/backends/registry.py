@@ -336,7 +336,7 @@ class Solver:
         solution.solve_time = _clock() - start
         solution._levels = levels
         if solution.status is _SOLVED:
-            if all_finite(solution.ydot):
+            if solution._finite or all_finite(solution.ydot):
                 return solution
             solution.status = Status.NON_FINITE
         if self.on_failure == "raise":

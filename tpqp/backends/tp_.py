@@ -308,13 +308,17 @@ class AnalyticCascade(Backend):
             self._compiled(J, xdot, act, *buffers.tail, out)
         except np.linalg.LinAlgError as exc:  # LAPACK did not converge
             return self._failure(levels, n, Status.FAILED, f"LAPACK: {exc}")
-        values = out.tolist()  # Python floats once: the limit test and the ranks read them
+        # Python floats once: the limit test, the ranks and the finiteness read them
+        values = out.tolist()
         if values[-1] > buffers.limit:
             refused = self._precheck(J, levels)
             if refused is not None:
                 return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
         ranks = list(map(int, values[2 * n : -1]))
-        return Solution._solved(out[:n], self.name, self.options.copy(), ranks)
+        # a finite sum of every entry proves ydot (its first n) finite; a sum
+        # that is not finite leaves the exact test to Solver.solve
+        finite = math.isfinite(sum(values))
+        return Solution._solved(out[:n], self.name, self.options.copy(), ranks, finite)
 
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
         if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
