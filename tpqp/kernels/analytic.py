@@ -296,7 +296,7 @@ def _hypot(x, y):  # pragma: no cover - compiled
 
 
 @njit(cache=True, fastmath=_CONTRACT)
-def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
+def eigh_rows(A, n, d, Z, e, ascending):  # pragma: no cover - compiled
     """Eigen decomposition of the leading ``n x n`` block of a small symmetric ``A``.
 
     Householder tridiagonalization and the implicit QL iteration (tql2 of
@@ -314,9 +314,11 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
     Args:
         A: symmetric, its leading ``n x n`` block is read (not modified).
         n: size of the block.
-        d: out, eigenvalues ascending in ``d[:n]``.
+        d: out, the eigenvalues in ``d[:n]``, ascending if ``ascending``.
         Z: out, ``Z[j, :n]`` the unit eigenvector of ``d[j]``.
         e: workspace, at least ``n`` entries.
+        ascending: sort the eigenpairs (a selection sort of rows); the
+            cascade's spectral maps are entry-wise and skip it.
 
     Returns:
         False if an eigenvalue took more than 60 QL iterations (the caller
@@ -485,6 +487,8 @@ def eigh_rows(A, n, d, Z, e):  # pragma: no cover - compiled
                     break
         d[lo] = d[lo] + f
         e[lo] = 0.0
+    if not ascending:
+        return True
     for i in range(n - 1):
         k = i
         p = d[i]
@@ -513,14 +517,17 @@ def symmetric_eigh(A):  # pragma: no cover - compiled
     n = A.shape[0]
     d = np.empty(n)
     Z = np.empty((n, n))
-    ok = eigh_rows(A, n, d, Z, np.empty(n))
+    ok = eigh_rows(A, n, d, Z, np.empty(n), np.bool_(True))
     return d, np.ascontiguousarray(Z.T), ok
 
 
 @njit(cache=True, fastmath=_CONTRACT)
 def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
-    """:func:`eigh_rows` of a symmetric PSD block, LAPACK if it fails, eigenvalues clipped at 0."""
-    if not eigh_rows(A, n, d, Z, e):
+    """:func:`eigh_rows` of a symmetric PSD block, LAPACK if it fails, eigenvalues clipped at 0.
+
+    The eigenpairs come in no particular order (LAPACK's: ascending).
+    """
+    if not eigh_rows(A, n, d, Z, e, np.bool_(False)):
         s, V = np.linalg.eigh(np.ascontiguousarray(A[:n, :n]))
         for i in range(n):
             d[i] = s[i]
@@ -533,7 +540,7 @@ def _eigh_psd(A, n, d, Z, e):  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=_CONTRACT)
 def _icat_map_into(s, count, damped, reg_threshold, reg_max, tol, f):  # pragma: no cover
-    """Spectral map of iCAT: ascending eigenvalues ``s[:count]`` into ``f`` (``ICAT._map``)."""
+    """Spectral map of iCAT: eigenvalues ``s[:count]``, any order, into ``f`` (``ICAT._map``)."""
     cut = _DAMPED_ZERO if damped else tol
     high = max(reg_threshold, cut)
     for i in range(count):
@@ -1019,8 +1026,11 @@ def _m_apply(
         for i in range(rank):
             x2[piv[i]] = d[i]
         return
-    _eigh_psd(M, n, d, ZM, e)  # rows of ZM: V^T
-    tol2 = n * _EPS * max(scale, d[n - 1])
+    _eigh_psd(M, n, d, ZM, e)  # rows of ZM: V^T, in no order
+    top = 0.0
+    for i in range(n):
+        top = max(top, d[i])
+    tol2 = n * _EPS * max(scale, top)
     _icat_map_into(d, n, damped, reg_threshold, reg_max, tol2, f)
     for q in range(n):
         x2[q] = x1[q]
