@@ -153,7 +153,7 @@ def test_compiled_cascade_agrees_with_daqp_and_quadprog_on_the_stack_of_tasks(se
     a = compiled.solve(levels)
     assert a.ok and "kernel_fallback" not in a.extras
     solver = COMPILED[name]
-    accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form",
+    accepted = (f"qp:{solver}", f"qp:{solver}->active-set", "closed-form", "separable",
                 "qp:active-set (degenerate vertex start)")  # fmt: skip
     assert all(path in accepted for path in a.extras["paths"]), a.extras["paths"]
     b, c = stack_of_tasks_references(seed)

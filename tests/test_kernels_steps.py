@@ -110,7 +110,7 @@ def test_prepare_level_matches_its_numpy_twin_on_random_levels():
         assert_same_step(a, b, 1.0 + float(np.abs(y).max()))
         paths.add(b.path)
     # every path was taken
-    assert paths == {"empty", "closed-form", "satisfied", "no freedom", "qp"}
+    assert paths == {"empty", "closed-form", "satisfied", "separable", "no freedom", "qp"}
 
 
 def fixer(hold_margin: float = 1e-10, fix_threshold: float = 1e-6) -> HierarchicalQP:

@@ -237,9 +237,9 @@ QP_CALLS = {
 def test_stack_of_tasks_vertex_levels_match_the_numpy_cascade(backend):
     """Levels 2-4 of the stack of tasks are degenerate vertices, solved by the compiled
     active set and its NNLS; the whole answer matches the numpy cascade's."""
-    fast = tpqp.Solver(backend, on_failure="return")
+    fast = tpqp.Solver(backend, on_failure="return", separable=False)
     fast.backend.warmup()  # compiled (or loaded) before the first solve's time limit
-    reference = tpqp.Solver(backend, kernel="numpy", on_failure="return")
+    reference = tpqp.Solver(backend, kernel="numpy", on_failure="return", separable=False)
     solver = backend.removeprefix("hqp-") if backend != "hqp" else "active-set"
     vertex = "qp:active-set" if backend == "hqp" else "qp:active-set (degenerate vertex start)"
     for seed in range(20):

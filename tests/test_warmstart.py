@@ -79,7 +79,8 @@ def recorded_level_qps():
 
     adapter.DAQPAdapter.solve = spy  # type: ignore[method-assign]
     try:
-        solver = tpqp.Solver("hqp-daqp", kernel="numpy", on_failure="return")
+        # separable=False: the box of the stack of tasks solves its QP (60 variables)
+        solver = tpqp.Solver("hqp-daqp", kernel="numpy", on_failure="return", separable=False)
         for seed in range(4):
             solver.solve(stack_of_tasks(seed))
             solver.solve(DriftingStack(seed).levels(0))
@@ -275,12 +276,12 @@ def test_the_stack_of_tasks_needs_no_retry_and_matches_numpy():
         assert "kernel_fallback" not in got.extras
         paths = got.extras["paths"]
         assert not any("->active-set" in p for p in paths), paths
-        assert paths[:2] == ["qp:daqp", "qp:daqp"]
+        assert paths[:2] == ["separable", "qp:daqp"]  # the box: its closed form
         assert paths[2:] == ["qp:active-set (degenerate vertex start)"] * 3
         np.testing.assert_allclose(got.ydot, want.ydot, rtol=0, atol=1e-10)
         # the DAQP levels: answered (exit flag 1), no retry
         daqp_levels = [p for p in got.extras["polish"] if p["level"] in (0, 1)]
-        assert len(daqp_levels) == 2 and all(p["exitflag"] == 1 for p in daqp_levels)
+        assert len(daqp_levels) == 1 and all(p["exitflag"] == 1 for p in daqp_levels)
         assert all(p["solver"] == "daqp" for p in daqp_levels)
         # the vertex levels' records name the solver that solved them
         vertex = [p for p in got.extras["polish"] if p["level"] in (2, 3, 4)]

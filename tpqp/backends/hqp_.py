@@ -306,20 +306,78 @@ def minimum_norm_qp(y: np.ndarray, Z: np.ndarray, held: _Held) -> LevelQP:
     return LevelQP(np.eye(r), Z.T @ y, C, lo, hi, np.zeros(r), y, Z, None, int(C.shape[0]))
 
 
+#: rows ``a_i, a_j`` count as orthogonal when ``|a_i . a_j| <= cosine |a_i| |a_j|``
+#: (:func:`separable_step`; the compiled ``tpqp.kernels.steps.SEPARABLE_COSINE``)
+SEPARABLE_COSINE = 1e-14
+
+
+def separable_step(
+    Ae: np.ndarray,
+    te: np.ndarray,
+    AiZ: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    row_tol: float,
+) -> np.ndarray | None:
+    r"""The closed form of a level whose rows are pairwise orthogonal in ``z``; None if not.
+
+    With the rows ``a_i`` of ``[A_e; J_I Z]`` pairwise orthogonal (zero rows
+    aside), every row reaches its target at once, so the level's optimal
+    violation is 0, and the least-norm point that reaches them is
+
+    .. math::
+
+        z = \sum_i a_i \, t_i / \|a_i\|^2,\quad
+        t_i = b_i \text{ (equality)},\; \operatorname{clip}(0, l_i, u_i)
+        \text{ (inequality)}:
+
+    the limit of the level QP's Tikhonov-regularized answer as its de-bias
+    rounds go on (row ``i``'s error shrinks by ``epsilon / (epsilon +
+    |a_i|^2)`` per round), as the least-squares step is for a level of
+    equality rows. A row that is zero in ``z`` cannot move and adds nothing
+    (the QP leaves its slack where it is); a row of norm in ``(0, row_tol]``
+    is left to the QP (its answer there is its regularization's). Orthogonal:
+    ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``, so that a row misses its
+    target by at most ``SEPARABLE_COSINE sqrt(m) |a_i| ||z||``, far below the
+    round-off threshold of the level's fix.
+
+    Args:
+        Ae: equality rows in ``z`` (weighted or not), shape (m_E, r).
+        te: their targets (weighted as ``Ae``), shape (m_E,).
+        AiZ: inequality rows in ``z``, shape (m_I, r).
+        lo: their lower bounds minus their value at ``y``, shape (m_I,).
+        hi: their upper bounds minus their value at ``y``, shape (m_I,).
+        row_tol: the level's rank tolerance.
+    """
+    A = np.concatenate([Ae, AiZ])
+    t = np.concatenate([te, np.minimum(np.maximum(0.0, lo), hi)])
+    sq = np.einsum("ij,ij->i", A, A)
+    norms = np.sqrt(sq)
+    if ((sq > 0.0) & (norms <= row_tol)).any():
+        return None
+    off = np.abs(A @ A.T)
+    np.fill_diagonal(off, 0.0)
+    if (off > SEPARABLE_COSINE * np.outer(norms, norms)).any():
+        return None
+    moving = sq > 0.0
+    return A[moving].T @ (t[moving] / sq[moving])
+
+
 @dataclass
 class LevelStep:
     """One level of the cascade up to its QP solver call (see :func:`prepare_level`).
 
     Attributes:
         path: ``"empty"`` (no row constrains anything), ``"closed-form"``,
-            ``"satisfied"``, ``"no freedom"``, or ``"qp"``: :attr:`qp` to solve.
+            ``"satisfied"``, ``"separable"`` (:func:`separable_step`), ``"no
+            freedom"``, or ``"qp"``: :attr:`qp` to solve.
         rank: rank of the equality rows in the free subspace.
         row_tol: rank tolerance of the level's rows.
         Vt: right singular vectors of the equality rows in the free subspace,
             shape (r, r), or None when there are none (rank 0).
         Je, be: the scaled equality rows, shape (m_E, n), and their values.
         Ji, li, ui: the scaled inequality rows, shape (m_I, n), and their bounds.
-        y_new: the point a closed-form path reaches (the current point on
+        y_new: the point a closed form reaches (the current point on
             ``"satisfied"``, ``"no freedom"`` and ``"empty"``), None on ``"qp"``.
         qp: the level QP on ``"qp"``, else None.
     """
@@ -347,6 +405,7 @@ def prepare_level(
     weighted: bool,
     regularization: float,
     kernel: str = "numpy",
+    separable: bool = True,
 ) -> LevelStep:
     """Level ``k`` of the cascade up to its QP solver call: rows, SVD, closed form or QP.
 
@@ -354,8 +413,10 @@ def prepare_level(
     of the (weighted) equality rows in the free subspace ``Z``; the closed
     forms: a level without inequality rows takes the least-squares step if it
     keeps every held row, a level of inequality rows that ``y`` satisfies
-    stays at ``y``, a level without freedom left stays at ``y``; otherwise its
-    QP (:func:`build_level_qp`).
+    stays at ``y``, a level whose rows are pairwise orthogonal in ``Z`` takes
+    :func:`separable_step` if it keeps every held row (then it is also the
+    optimum under them), a level without freedom left stays at ``y``;
+    otherwise its QP (:func:`build_level_qp`).
 
     Args:
         k: index of the level in the hierarchy.
@@ -368,10 +429,13 @@ def prepare_level(
         weighted: weight each row's cost by its activation.
         regularization: ``epsilon``, the weight of ``||z||^2`` in the QP.
         kernel: ``"numpy"`` (this function, the reference) or ``"numba"``
-            (:func:`tpqp.kernels.steps.prepare_level`, the same step compiled).
+            (:func:`tpqp.kernels.steps.prepare_step`, the same step compiled).
+        separable: try :func:`separable_step` (False: such a level solves its QP).
     """
     if kernel == "numba":
-        return _prepare_compiled(k, level, y, Z, held, rtol, weighted, regularization)
+        return _prepare_compiled(
+            k, level, y, Z, held, rtol, weighted, regularization, separable
+        )
     n = y.shape[0]
     rows = select_rows(level, rtol)
     if rows is None:
@@ -408,6 +472,13 @@ def prepare_level(
         Jy = Ji @ y
         if ((Jy >= li) & (Jy <= ui)).all():
             path, y_new = "satisfied", y
+    if y_new is None and separable and r and Ji.shape[0]:
+        Jy = Ji @ y
+        z = separable_step(Aw, bw, Ji @ Z, li - Jy, ui - Jy, rows.row_tol)
+        if z is not None:
+            candidate = y + Z @ z
+            if held.holds(candidate):
+                path, y_new = "separable", candidate
     if y_new is None and r == 0:
         path, y_new = "no freedom", y
     qp = None
@@ -419,8 +490,8 @@ def prepare_level(
 
 #: no equality rows (the compiled fix takes an array)
 _NO_ROWS = np.zeros((0, 0))
-#: path codes of :func:`tpqp.kernels.steps.prepare_level`
-_PATHS = {1: "empty", 2: "closed-form", 3: "satisfied", 4: "no freedom", 5: "qp"}
+#: path codes of :func:`tpqp.kernels.steps.prepare_step`
+_PATHS = {1: "empty", 2: "closed-form", 3: "satisfied", 4: "no freedom", 5: "qp", 8: "separable"}
 
 
 def _prepare_compiled(
@@ -432,16 +503,17 @@ def _prepare_compiled(
     rtol: float,
     weighted: bool,
     regularization: float,
+    separable: bool,
 ) -> LevelStep:
     """:func:`prepare_level` in one compiled call (``kernel="numba"``)."""
     from ..kernels import steps
 
     G, hlo, hhi = held.buffers
     (code, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo, hi, x0, nc) = (
-        steps.prepare_level(
+        steps.prepare_step(
             level.J, level.lower, level.upper, level.activation, bool(level.hard), float(rtol),
             bool(weighted), float(regularization), y, np.ascontiguousarray(Z), G, hlo, hhi,
-            held.count,
+            held.count, bool(separable),
         )
     )  # fmt: skip
     path = _PATHS[int(code)]
@@ -495,6 +567,12 @@ class HierarchicalQP(Backend):
             ``INACCURATE`` at that level. Whether a row of a level is violated
             (fixed in the null space) or satisfied (held) is decided on the
             polished point. ``extras["polish"]`` records each QP's outcome.
+        separable: take the closed form of a level whose rows are pairwise
+            orthogonal in the free subspace (a bool, default True; path
+            ``separable``, see :func:`separable_step`): its optimal violation
+            is 0 and the least-norm point reaching it is explicit, the limit
+            of the level QP's regularized answer and its de-bias rounds, taken
+            when it keeps every held row. False solves such a level's QP.
         kernel: ``"numba"`` (compiled on first use and cached, see
             :meth:`warmup`) or ``"numpy"`` (the readable reference: the cascade
             below in Python, polished in numpy). With ``"numba"`` the QP
@@ -533,6 +611,7 @@ class HierarchicalQP(Backend):
         "hold_margin": None,
         "fallback": None,
         "polish": True,
+        "separable": True,
         "kernel": "numba",
         "transitions": "strict",  # continuous task transitions: tpqp/backends/transitions.py
     }
@@ -550,6 +629,7 @@ class HierarchicalQP(Backend):
         self.weighted = self.flag("weight_by_activation")
         self.native = self.flag("native")
         self.polish = self.flag("polish")
+        self.separable = self.flag("separable")
         self.kernel = self.choice("kernel", ("numba", "numpy"))
         self.choice("transitions", ("strict", "continuous"))  # transitions.TRANSITIONS
         solver = self.options["solver"]
@@ -825,8 +905,9 @@ class HierarchicalQP(Backend):
         ``_constants``: the cascade module, the C solver's name, the options as
         the kernel's Python floats and bool, in its order (``rtol`` to
         ``certify_tol``; fixed once the backend is built: :meth:`check_options`
-        validated them), and its last two arguments (the solver's code and
-        settings buffer). Also the settings and the path names.
+        validated them), and its last three arguments (the solver's code, its
+        settings buffer and whether separable levels take their closed form).
+        Also the settings and the path names.
         """
         from ..kernels import cascade as kc
 
@@ -843,7 +924,8 @@ class HierarchicalQP(Backend):
             float(100 * tol + 1e-9),  # held_tol: how far a QP answer may leave a held row
             float(self.profile.certify_tol),
         )
-        self._constants = (kc, name, numbers, (kc.SOLVER_CODES[name], self._qp_settings))
+        solver = (kc.SOLVER_CODES[name], self._qp_settings, bool(self.separable))
+        self._constants = (kc, name, numbers, solver)
 
     def _packed(self, levels: Sequence[Level], n: int) -> tuple[Any, ...]:
         """The levels packed for :func:`tpqp.kernels.cascade.run_cascade`.
@@ -981,7 +1063,7 @@ class HierarchicalQP(Backend):
         """Solve level ``k`` (closed form or QP), fix it; a failure or None."""
         step = prepare_level(
             k, level, state.y, state.Z, state.held, self.rtol, self.weighted,
-            self.regularization, self.kernel,
+            self.regularization, self.kernel, self.separable,
         )  # fmt: skip
         state.ranks[k], state.paths[k] = step.rank, step.path
         if step.path == "empty":

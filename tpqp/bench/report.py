@@ -402,7 +402,8 @@ def _qp_levels(g: _Group) -> str | None:
     if qp:
         parts.append(f"a QP on levels {', '.join(qp)} of the steps")
     if closed:
-        parts.append(f"no QP on levels {', '.join(closed)} (closed form, satisfied or empty)")
+        kinds = "closed form, separable, satisfied or empty"
+        parts.append(f"no QP on levels {', '.join(closed)} ({kinds})")
     return "; ".join(parts)
 
 

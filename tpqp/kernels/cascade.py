@@ -11,7 +11,8 @@ active-set method of :func:`tpqp.kernels.levelqp.polish_qp`, compiled:
   :mod:`tpqp.kernels.steps`, which the Python cascade calls too): the rows
   that constrain anything, scaled (a soft level by its largest row norm, a hard level row by
   row); the equality rows' SVD in the free subspace; the closed-form steps
-  (least squares, a satisfied level, no freedom left); otherwise the level QP
+  (least squares, a satisfied level, rows orthogonal in the free subspace, no
+  freedom left); otherwise the level QP
   in ``x = [z; w_I]`` (held rows of the higher levels and this level's
   inequality rows with a slack each), solved from its feasible start ``x0``
   (``z = 0`` with the rows' current slack) by the primal active-set method,
@@ -58,10 +59,11 @@ from .steps import (
     PATH_NONE,
     PATH_QP,
     PATH_SATISFIED,
+    PATH_SEPARABLE,
     fix_level,
     held_include,
     polish_level,
-    prepare_level,
+    prepare_step,
 )
 from .steps import held_holds as _held_holds
 from .steps import held_in_subspace as _held_in_subspace
@@ -88,6 +90,7 @@ PATH_NAMES = {
     PATH_CLOSED: "closed-form",
     PATH_SATISFIED: "satisfied",
     PATH_NO_FREEDOM: "no freedom",
+    PATH_SEPARABLE: "separable",
     PATH_QP: "qp:{solver}",
     PATH_QP_RETRIED: "qp:{solver}->active-set",
     PATH_QP_VERTEX: "qp:active-set (degenerate vertex start)",
@@ -470,7 +473,7 @@ def _solve_qp(solver, H, f, C, lo, hi, x0, act_tol, unbias, regularization, r, s
 @njit(cache=True)
 def run_cascade(
     J, lo_all, hi_all, act_all, offsets, hard, order, rtol, regularization, weighted,
-    hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings,
+    hold_margin, act_tol, held_tol, certify_tol, time_left, solver, settings, separable,
 ):  # fmt: skip
     """Run the exact cascade on packed levels (see the module docstring).
 
@@ -494,6 +497,10 @@ def run_cascade(
         solver: the level-QP solver (:data:`SOLVER_NAMES`): the compiled active
             set, or DAQP or quadprog through their C entry points.
         settings: the C solver's settings (:func:`solver_settings`).
+        separable: a level whose rows are pairwise orthogonal in the free
+            subspace takes its closed form (path ``PATH_SEPARABLE``, see
+            :func:`tpqp.kernels.steps.separable_step`) when it keeps the held
+            rows; False solves its QP.
 
     Returns:
         ``(y, status, failed_level, value, ranks, paths, qp_calls, qp_time, polish)``:
@@ -542,9 +549,9 @@ def run_cascade(
         # rows, scaling, the equality SVD, the closed forms and the level QP
         # (tpqp/kernels/steps.py, the steps the Python cascade calls too)
         (path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo_q, hi_q, x0,
-         nc) = prepare_level(
+         nc) = prepare_step(
             J[start:stop], lo_all[start:stop], hi_all[start:stop], act_all[start:stop],
-            hard[k], rtol, weighted, regularization, y, Z, G, hlo, hhi, nh,
+            hard[k], rtol, weighted, regularization, y, Z, G, hlo, hhi, nh, separable,
         )  # fmt: skip
         ranks[k] = rank
         paths[k] = path

@@ -48,6 +48,8 @@ __all__ = [
     "PATH_NO_FREEDOM",
     "PATH_QP",
     "PATH_SATISFIED",
+    "PATH_SEPARABLE",
+    "SEPARABLE_COSINE",
     "fix_level",
     "held_holds",
     "held_in_subspace",
@@ -64,6 +66,13 @@ PATH_CLOSED = 2
 PATH_SATISFIED = 3
 PATH_NO_FREEDOM = 4
 PATH_QP = 5
+#: the closed form of a level whose rows are pairwise orthogonal in the free subspace
+#: (:func:`separable_step`); 6 and 7 are the QP paths of ``run_cascade``
+PATH_SEPARABLE = 8
+
+#: rows ``a_i, a_j`` count as orthogonal when ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``
+#: (see :func:`separable_step`)
+SEPARABLE_COSINE = 1e-14
 
 
 @njit(cache=True)
@@ -126,8 +135,101 @@ def held_include(G, hlo, hhi, nh, y, margin):
 
 
 @njit(cache=True)
+def separable_step(Ae, te, AiZ, lo, hi, row_tol):
+    r"""The closed form of a level whose rows are pairwise orthogonal in ``z``.
+
+    With the rows ``a_i`` of ``[A_e; J_I Z]`` pairwise orthogonal, a row of
+    norm 0 left aside, the level's rows constrain independent directions:
+    every row reaches its target at once (violation 0, the optimum of the
+    level), and the point of least norm that does is
+
+    .. math::
+
+        z = \sum_i a_i \, t_i / \|a_i\|^2,\quad
+        t_i = b_i \text{ (equality)},\; \operatorname{clip}(0, l_i, u_i)
+        \text{ (inequality)},
+
+    the limit of the level QP's Tikhonov-regularized answer as its de-bias
+    rounds go on (row ``i``'s error shrinks by ``epsilon / (epsilon +
+    |a_i|^2)`` per round), as the least-squares closed form is for a level of
+    equality rows. Activation weights change no row's target: the cost is 0 at this
+    point either way. A row that is zero in ``z`` cannot move (the QP leaves
+    its slack where it is, as this point does); a row of norm at or below
+    ``row_tol`` but not zero is not decided here: the QP's answer on it is its
+    regularization's, not a limit this point equals.
+
+    Orthogonal means ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``: then row
+    ``i`` misses its target by at most ``SEPARABLE_COSINE sqrt(m) |a_i| ||z||``
+    (the sum of the other rows' components along it), 1e-12 relative for up
+    to 1e4 rows, below the round-off threshold that decides whether a row is
+    at its bound (``1e-9 (1 + ||J_i||_1 ||y||_inf)``, the level's fix), and
+    the point is the least-norm one to the same order. Rows orthogonal in
+    exact arithmetic (a box, permuted or scaled identity rows, rows of an
+    orthogonal matrix) compute to cosines of a few 1e-16.
+
+    Args:
+        Ae: equality rows in ``z`` (activation-weighted or not), shape (m_E, r).
+        te: their targets (weighted as ``Ae``), shape (m_E,).
+        AiZ: inequality rows in ``z``, shape (m_I, r).
+        lo: their lower bounds minus their value at ``y``, shape (m_I,).
+        hi: their upper bounds minus their value at ``y``, shape (m_I,).
+        row_tol: the level's rank tolerance.
+
+    Returns:
+        ``(z, separable)``: the step (zeros when not separable) and whether
+        the rows are separable.
+    """
+    me, r = Ae.shape
+    mi = AiZ.shape[0]
+    m = me + mi
+    A = np.empty((m, r))
+    t = np.empty(m)
+    for i in range(me):
+        for j in range(r):
+            A[i, j] = Ae[i, j]
+        t[i] = te[i]
+    for i in range(mi):
+        for j in range(r):
+            A[me + i, j] = AiZ[i, j]
+        t[me + i] = min(max(0.0, lo[i]), hi[i])
+    z = np.zeros(r)
+    gram = A @ A.T  # BLAS: faster than the loops even where most pairs are tested
+    for i in range(m):
+        s = gram[i, i]
+        if s > 0.0 and np.sqrt(s) <= row_tol:
+            return z, False
+    for i in range(m):
+        if gram[i, i] == 0.0:
+            continue
+        for k in range(i + 1, m):
+            if gram[k, k] == 0.0:
+                continue
+            bound = SEPARABLE_COSINE * np.sqrt(gram[i, i]) * np.sqrt(gram[k, k])
+            if abs(gram[i, k]) > bound:
+                return z, False
+    for i in range(m):
+        if gram[i, i] > 0.0 and t[i] != 0.0:
+            c = t[i] / gram[i, i]
+            for j in range(r):
+                z[j] += A[i, j] * c
+    return z, True
+
+
+@njit(cache=True)
 def prepare_level(
     J, lower, upper, activation, hard, rtol, weighted, regularization, y, Z, G, hlo, hhi, nh
+):  # fmt: skip
+    """:func:`prepare_step` with its closed forms all tried (``separable=True``)."""
+    return prepare_step(
+        J, lower, upper, activation, hard, rtol, weighted, regularization, y, Z, G, hlo, hhi,
+        nh, np.bool_(True),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def prepare_step(
+    J, lower, upper, activation, hard, rtol, weighted, regularization, y, Z, G, hlo, hhi, nh,
+    separable,
 ):  # fmt: skip
     """One level of the cascade up to its QP solver call.
 
@@ -147,11 +249,15 @@ def prepare_level(
         hlo: their lower bounds, shape (capacity,).
         hhi: their upper bounds, shape (capacity,).
         nh: number of held rows.
+        separable: try the closed form of a level whose rows are pairwise
+            orthogonal in the free subspace (:func:`separable_step`, kept if
+            it satisfies every held row); False leaves such a level to its QP.
 
     Returns:
         ``(path, rank, row_tol, Vt, Je, be, Ji, li, ui, y_new, H, f, C, lo, hi,
         x0, held)``: the path code (``PATH_EMPTY``, ``PATH_CLOSED``,
-        ``PATH_SATISFIED``, ``PATH_NO_FREEDOM`` or ``PATH_QP``: a QP to solve),
+        ``PATH_SATISFIED``, ``PATH_SEPARABLE``, ``PATH_NO_FREEDOM`` or
+        ``PATH_QP``: a QP to solve),
         the rank of the equality rows in the free subspace and their right
         singular vectors (shape (r, r); unused when the rank is 0), the rank
         tolerance, the scaled equality rows and right-hand sides, the scaled
@@ -296,6 +402,24 @@ def prepare_level(
                 break
         if inside:
             path = PATH_SATISFIED
+    JiZ = empty2
+    if path == PATH_QP and r > 0:
+        JiZ = Ji @ Z
+    if path == PATH_QP and separable and mi > 0 and r > 0:
+        lo_z = np.zeros(mi)
+        hi_z = np.zeros(mi)
+        for i in range(mi):
+            jy = 0.0
+            for k in range(n):
+                jy += Ji[i, k] * y[k]
+            lo_z[i] = li[i] - jy
+            hi_z[i] = ui[i] - jy
+        z, ok = separable_step(Aw, bw, JiZ, lo_z, hi_z, row_tol)
+        if ok:
+            candidate = y + Z @ z
+            if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
+                y_new = candidate
+                path = PATH_SEPARABLE
     if path == PATH_QP and r == 0:
         path = PATH_NO_FREEDOM
     if path != PATH_QP:
@@ -330,7 +454,6 @@ def prepare_level(
             C[i, j] = Ch[i, j]
         lo_q[i] = hl[i]
         hi_q[i] = hh[i]
-    JiZ = Ji @ Z
     for i in range(mi):
         row = nc + i
         jy = 0.0
