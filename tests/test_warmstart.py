@@ -286,3 +286,62 @@ def test_the_stack_of_tasks_needs_no_retry_and_matches_numpy():
         # the vertex levels' records name the solver that solved them
         vertex = [p for p in got.extras["polish"] if p["level"] in (2, 3, 4)]
         assert [p["solver"] for p in vertex] == ["active-set"] * 3
+
+
+def descent_sides(H, f, C, lo, hi, x, start):
+    """numpy: a guessed two-sided row whose band the Cauchy step crosses, at its other bound."""
+    g = H @ x + f
+    gHg = g @ H @ g
+    t = (g @ g) / gHg if gHg > 0 else np.inf
+    d = -(C @ g)
+    out = start.copy()
+    with np.errstate(invalid="ignore"):
+        band = np.isfinite(lo) & np.isfinite(hi) & (lo != hi)
+        leaving = ((start > 0) & (d < 0)) | ((start < 0) & (d > 0))
+        across = t * np.abs(d) >= hi - lo
+    flip = band & leaving & across
+    out[flip] = -start[flip]
+    return out
+
+
+def test_descent_sides_turn_only_the_sides_of_bands_the_cauchy_step_crosses(cases, recorded):
+    rng = np.random.default_rng(21)
+    flipped = 0
+    for H, f, C, lo, hi in cases[:500] + recorded:
+        m, n = C.shape
+        x = rng.standard_normal(n) * (rng.random() < 0.7)
+        start = rng.integers(-1, 2, m).astype(np.int64)
+        want = descent_sides(H, f, C, lo, hi, x, start)
+        got = start.copy()
+        cascade._descent_sides(H, f, C, lo, hi, x, got)
+        np.testing.assert_array_equal(got, want)
+        assert ((got != 0) == (start != 0)).all()  # the same rows started
+        flipped += int((got != start).sum())
+    assert flipped > 100
+
+
+def test_the_stack_of_tasks_second_level_starts_daqp_near_its_working_set(recorded):
+    """Below the box, the 3 equality rows pull the 30 held rows across their bands of
+    0.02: a guess at the bound each row starts on needs about 40 DAQP iterations, the
+    descent's sides a few; the same certified optimum either way."""
+    s = settings()
+    work = daqp_c.make_workspace(80, 80)
+    second = [q for q in recorded if q[0].shape[0] == 30 and q[2].shape[0] == 30]
+    second = [q for q in second if not np.any(q[3] == q[4])]  # the 30 held rows, no slack
+    assert len(second) >= 4
+    tight_iters = descent_iters = 0
+    for H, f, C, lo, hi in second:
+        x0 = np.zeros(H.shape[0])
+        start = np.zeros(C.shape[0], dtype=np.int64)
+        cascade._working_guess(C, lo, hi, x0, 1e-9, start)
+        sides = start.copy()
+        cascade._descent_sides(H, f, C, lo, hi, x0, sides)
+        xt, lt, ft, it = warm(H, f, C, lo, hi, work, s, start)
+        xd, ld, fd, iw = warm(H, f, C, lo, hi, work, s, sides)
+        assert ft == fd == 1
+        assert daqp_c.certify_kkt(H, f, C, lo, hi, xd, ld)[0]
+        ct, cd = 0.5 * xt @ H @ xt + f @ xt, 0.5 * xd @ H @ xd + f @ xd
+        assert abs(ct - cd) <= 1e-9 * (1 + abs(ct))
+        tight_iters += it
+        descent_iters += iw
+    assert descent_iters * 3 < tight_iters, (descent_iters, tight_iters)

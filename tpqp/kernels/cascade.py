@@ -309,6 +309,46 @@ def _guess_rows(C, lo, hi, x, tol, start, split):
 
 
 @njit(cache=True)
+def _descent_sides(H, f, C, lo, hi, x, start):
+    """Move a guessed row to its other bound where the descent from ``x`` crosses its band.
+
+    The guess of :func:`_guess_rows` starts each tight row at the bound it is
+    at. A row whose objective's descent points back into its band leaves that
+    bound at the optimum; if the band is narrower than how far the Cauchy step
+    (steepest descent, exact line search: ``t = g'g / g'Hg`` with ``g = H x + f``)
+    moves the row, ``t |C_i g| >= hi_i - lo_i``, the row most likely ends at its
+    other bound, where this guess starts it (a narrow held band that a lower
+    level pulls across: the 30-variable stack of tasks' box below its first
+    level, where DAQP then needs 2-9 iterations instead of about 40). A row
+    the step moves less, or outward, keeps its side. Only the sides change:
+    the rows started, their count and their independence (the vertex test)
+    are those of :func:`_guess_rows`, and a wrong guess costs DAQP
+    iterations, never the answer (its certificate decides).
+    """
+    m, n = C.shape
+    g = H @ x + f
+    Hg = H @ g
+    gg = 0.0
+    gHg = 0.0
+    for j in range(n):
+        gg += g[j] * g[j]
+        gHg += g[j] * Hg[j]
+    if gg == 0.0:
+        return
+    t = gg / gHg if gHg > 0.0 else np.inf
+    for i in range(m):
+        side = start[i]
+        if side == 0 or lo[i] == hi[i] or not (np.isfinite(lo[i]) and np.isfinite(hi[i])):
+            continue
+        d = 0.0
+        for j in range(n):
+            d -= C[i, j] * g[j]
+        if (side > 0 and d < 0.0) or (side < 0 and d > 0.0):  # the descent leaves this bound
+            if t * abs(d) >= hi[i] - lo[i]:
+                start[i] = -side
+
+
+@njit(cache=True)
 def _answer_guess(lam, start):
     """The working set of a DAQP answer as a guess: the sign of each multiplier.
 
@@ -565,7 +605,8 @@ def run_cascade(
                         polish[:npolish])  # fmt: skip
             # the warm start: the rows at a bound at the feasible start (the held
             # rows the level above left at their bounds, this level's rows at the
-            # bound their slack starts on). On a degenerate vertex (more of them
+            # bound their slack starts on; DAQP's guess turns a narrow band that
+            # the descent crosses to its other bound). On a degenerate vertex (more of them
             # than variables, spanning all of them; or so for the held rows alone
             # in z: the levels above pinned what is left) a dual method goes
             # astray (DAQP calls such QPs infeasible) and the primal active set
@@ -587,6 +628,8 @@ def run_cascade(
                 if vertex:
                     level_solver = SOLVER_ACTIVE_SET
                     paths[k] = PATH_QP_VERTEX
+                elif solver == SOLVER_DAQP:  # the only solver that starts from the guess
+                    _descent_sides(H, f, C, lo_q, hi_q, x0, guess)
             x, code, used, polished, active, exitflag, seconds, retried, calls = _solve_qp(
                 level_solver, H, f, C, lo_q, hi_q, x0, act_tol, np.bool_(True), regularization, r,
                 settings, work,
