@@ -67,9 +67,10 @@ class PackBuffers:
     """Arrays the levels of one stack shape are packed into, reused across solves.
 
     Every solve overwrites all of them (``np.concatenate(..., out=...)``
-    checks the shapes), so no value of a previous solve survives into the
-    next. A backend keeps one set per thread and stack shape (at most
-    :data:`MAX_SHAPES`), so threads sharing a solver never share buffers.
+    checks the shapes; the kernel rewrites ``ranks``, which is read out at
+    once), so no value of a previous solve survives into the next. A backend
+    keeps one set per thread and stack shape (at most :data:`MAX_SHAPES`), so
+    threads sharing a solver never share buffers.
 
     Attributes:
         J: the stacked Jacobians, shape (R, n).
@@ -77,13 +78,15 @@ class PackBuffers:
         xdot: view of the first half of ``vectors``, shape (R,).
         act: view of the second half, shape (R,).
         offsets: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``, int64.
+        ranks: the kernel's rank of each level, int64, shape (L,).
         limit: the largest ``|J_ij|`` the backend accepts for this shape.
-        size: entries of the kernel's output, ``2 n + L + 1``.
-        tail: the kernel's arguments after ``(J, xdot, act)`` but its output,
-            in its order (built once: the hot path makes one call with them).
+        size: entries of the kernel's float output, ``2 n + 1``.
+        tail: the kernel's arguments after ``(J, xdot, act)`` but its output
+            ``out``, in its order (built once: the hot path makes one call with
+            them).
     """
 
-    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "limit", "size", "tail")
+    __slots__ = ("J", "vectors", "xdot", "act", "offsets", "ranks", "limit", "size", "tail")
 
     def __init__(
         self, n: int, rows: Sequence[int], limit: float, parameters: tuple[Any, ...] = ()
@@ -94,10 +97,11 @@ class PackBuffers:
         self.xdot = self.vectors[:R]
         self.act = self.vectors[R:]
         self.offsets = np.concatenate([[0], np.cumsum(rows, dtype=np.int64)]).astype(np.int64)
+        self.ranks = np.zeros(len(rows), dtype=np.int64)
         self.limit = limit
-        self.size = 2 * n + len(rows) + 1
+        self.size = 2 * n + 1
         # prefix = L: the kernel's partial answer is unused on this path
-        self.tail = (self.offsets, n, *parameters, len(rows), limit)
+        self.tail = (self.offsets, n, *parameters, len(rows), limit, self.ranks)
 
 
 class AnalyticCascade(Backend):
@@ -183,11 +187,14 @@ class AnalyticCascade(Backend):
         n: int,
         prefix: int,
         limit: float,
-    ) -> NDArray[np.float64]:
-        """The compiled kernel's raw output (see :mod:`tpqp.kernels.analytic`)."""
-        out = np.empty(2 * n + offsets.size)
-        self._kernel_function()(J, xdot, act, offsets, n, *self._parameters, prefix, limit, out)
-        return out
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The kernel's raw outputs ``(out, ranks)`` (see :mod:`tpqp.kernels.analytic`)."""
+        out = np.empty(2 * n + 1)
+        ranks = np.empty(offsets.size - 1, dtype=np.int64)
+        self._kernel_function()(
+            J, xdot, act, offsets, n, *self._parameters, prefix, limit, ranks, out
+        )
+        return out, ranks
 
     def _precheck(self, J: NDArray, levels: Sequence[Level]) -> tuple[int, str] | None:
         """Level and reason the cascade cannot run on the packed ``J`` (None: it can)."""
@@ -219,8 +226,8 @@ class AnalyticCascade(Backend):
         self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
     ) -> tuple[NDArray, NDArray, NDArray]:
         """The compiled loop on packed levels, same contract as :meth:`_cascade_numpy`."""
-        out = self._kernel(J, xdot, act, offsets, n, prefix, math.inf)
-        return compiled().split_output(out, n, offsets.size - 1)
+        out, ranks = self._kernel(J, xdot, act, offsets, n, prefix, math.inf)
+        return compiled().split_output(out, ranks)
 
     def _run(
         self, J: NDArray, xdot: NDArray, act: NDArray, offsets: NDArray, n: int, prefix: int
@@ -308,26 +315,40 @@ class AnalyticCascade(Backend):
             self._compiled(J, xdot, act, *buffers.tail, out)
         except np.linalg.LinAlgError as exc:  # LAPACK did not converge
             return self._failure(levels, n, Status.FAILED, f"LAPACK: {exc}")
-        # Python floats once: the limit test, the ranks and the finiteness read them
+        # Python floats once: the limit test and the finiteness read them
         values = out.tolist()
         if values[-1] > buffers.limit:
             refused = self._precheck(J, levels)
             if refused is not None:
                 return self._failure(levels, n, Status.FAILED, refused[1], level=refused[0])
-        ranks = list(map(int, values[2 * n : -1]))
         # a finite sum of every entry proves ydot (its first n) finite; a sum
         # that is not finite leaves the exact test to Solver.solve
         finite = math.isfinite(sum(values))
-        return Solution._solved(out[:n], self.name, self.options.copy(), ranks, finite)
+        return Solution._solved(
+            out[:n], self.name, self.options.copy(), buffers.ranks.tolist(), finite
+        )
 
     def _new_buffers(self, key: tuple[int, ...]) -> PackBuffers:
         if len(self._buffers) >= MAX_SHAPES:  # a stack whose shape keeps changing
             self._buffers.clear()
-        self._compiled = self._kernel_function()
         n, rows = key[1], key[2:]
         buffers = PackBuffers(n, rows, self._entry_limit(sum(rows) * n), self._parameters)
+        if self._compiled is None:
+            # the kernel's entry for the argument types every call passes: the packing
+            # buffers' and a split's stacked rows are float64 C-contiguous arrays, the
+            # tail's numbers are the options' Python types
+            sample = (buffers.J, buffers.xdot, buffers.act, *buffers.tail, np.empty(buffers.size))
+            self._compiled = compiled().entry_point(self._kernel_function(), sample)
         self._buffers[key] = buffers
         return buffers
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The backend without its buffers and kernel entry (rebuilt on the next solve)."""
+        state = self.__dict__.copy()
+        if "_buffers" in state:
+            state["_buffers"] = {}
+            state["_compiled"] = None
+        return state
 
     def _failure(
         self,

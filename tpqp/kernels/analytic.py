@@ -11,13 +11,15 @@ levels arrive packed once by the backend:
 - ``offsets``: level ``k`` holds rows ``offsets[k]:offsets[k + 1]``,
   shape (L + 1,), int64.
 
-Both fill one float64 array the caller passes, ``out`` of ``2 n + L + 1``
-entries (an array passed in costs less than one returned, and one less
-than three): ``out[:n]`` the answer ``ydot``, ``out[n:2n]`` the partial
-answer after the first ``prefix`` levels, ``out[2n:2n + L]`` the rank each
-level saw (whole numbers) and ``out[-1]`` the largest ``|J_ij|``, checked
-against the caller's ``limit`` before the cascade runs; :func:`split_output`
-cuts it. The readable numpy references are
+Both fill two arrays the caller passes (an array passed in costs less than
+one returned): ``ranks``, int64 of ``L`` entries, the rank each level saw,
+and ``out``, float64 of ``2 n + 1`` entries: ``out[:n]`` the answer
+``ydot``, ``out[n:2n]`` the partial answer after the first ``prefix``
+levels and ``out[2n]`` the largest ``|J_ij|``, checked against the caller's
+``limit`` before the cascade runs; :func:`split_output` cuts it. The ranks
+come as integers because converting floats to Python ints costs more than
+the int64 array's ``tolist`` (the caller reuses that array: the ranks are
+read out of it at once, while ``ydot`` stays a view of ``out``). The readable numpy references are
 :meth:`tpqp.backends.tp_.TaskPriority._cascade_numpy` and
 :meth:`tpqp.backends.icat_.ICAT._cascade_numpy`; the kernels follow them step
 by step, with one addition, the *fast path*: where a level's Gram matrix
@@ -40,10 +42,21 @@ This module imports numba: only the backends import it, on first use.
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+from collections.abc import Callable
+from typing import Any
 
-__all__ = ["tp_cascade", "icat_cascade", "split_output", "FORM_EXACT", "FORM_DLS", "FORM_SVD"]
+import numpy as np
+from numba import njit, typeof
+
+__all__ = [
+    "tp_cascade",
+    "icat_cascade",
+    "entry_point",
+    "split_output",
+    "FORM_EXACT",
+    "FORM_DLS",
+    "FORM_SVD",
+]
 
 #: ``tp``'s pseudo-inverse forms, as integer codes for the kernel.
 FORM_EXACT, FORM_DLS, FORM_SVD = 0, 1, 2
@@ -57,9 +70,24 @@ _CONTRACT = {"contract"}
 _DAMPED_ZERO = 1e-8  # tpqp.linalg.DAMPED_ZERO_THRESHOLD (no tpqp import here)
 
 
-def split_output(out: np.ndarray, n: int, levels: int) -> tuple[np.ndarray, ...]:
-    """``(rho, rho_prefix, ranks)`` of a kernel's output; ranks as int64, shape (levels,)."""
-    return out[:n], out[n : 2 * n], out[2 * n : 2 * n + levels].astype(np.int64)
+def entry_point(kernel: Any, args: tuple[Any, ...]) -> Callable[..., None]:
+    """The compiled entry of ``kernel`` for the numba types of ``args`` (compiled or loaded now).
+
+    Calling the entry skips the dispatcher, which types every argument at
+    every call (about 0.3 us for the kernels' dozen arguments, a tenth of the
+    Python around a solve at n = 6). The entry converts each argument to the
+    type it was compiled for without checking it: the caller must pass values
+    of the types of ``args`` at every call (the analytic backends pass their
+    packing buffers or a split's stacked rows, float64 C-contiguous arrays
+    alike, and the same Python numbers).
+    """
+    return kernel.compile(tuple(typeof(value) for value in args))
+
+
+def split_output(out: np.ndarray, ranks: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(rho, rho_prefix, ranks)`` of a kernel's outputs; ranks int64, shape (L,)."""
+    n = (out.size - 1) // 2
+    return out[:n], out[n : 2 * n], ranks
 
 
 @njit(cache=True, fastmath=_CONTRACT)
@@ -191,7 +219,8 @@ def mv(A, x):  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=_CONTRACT)
 def tp_cascade(
-    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit, out
+    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit,
+    ranks, out,
 ):  # pragma: no cover - compiled
     """The ``tp`` cascade: ``rho += Q W^# (xdot - J rho)``, ``Q -= Q W^# W`` per level.
 
@@ -199,15 +228,16 @@ def tp_cascade(
     :data:`FORM_EXACT`, :data:`FORM_DLS` or :data:`FORM_SVD`; singular
     values ``s <= rtol ||J_k||_F`` of ``W = J_k Q`` map to 0.
 
-    ``out``: the caller's array of ``2 n + L + 1`` entries, overwritten. Its
-    last entry is ``max |J_ij|``; above ``limit`` the cascade does not run
-    (the answer is left zero) and the caller refuses the stack.
+    ``ranks`` (L,) and ``out`` (``2 n + 1``): the caller's arrays,
+    overwritten (see the module docstring). The last entry of ``out`` is
+    ``max |J_ij|``; above ``limit`` the cascade does not run (the answer and
+    the ranks are left zero) and the caller refuses the stack.
     """
     L = offsets.size - 1
     out[:] = 0.0
+    ranks[:] = 0
     rho = out[:n]
     rho_prefix = out[n : 2 * n]
-    ranks = out[2 * n : 2 * n + L]
     out[-1] = _largest(J)
     if out[-1] > limit:
         return
@@ -669,12 +699,12 @@ def _spectral_vec(Z, f, m, x, y):  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=_CONTRACT)
 def icat_cascade(
-    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit, out
+    J, xdot, act, offsets, n, damped, reg_threshold, reg_max, eta, prefix, limit, ranks, out
 ):  # pragma: no cover - compiled
     """The iCAT cascade (``ICAT._cascade_numpy``, same numbers, fewer operations).
 
-    ``out``: the caller's array of ``2 n + L + 1`` entries, overwritten (see
-    the module docstring); an array passed in costs less than one returned.
+    ``ranks`` (L,) and ``out`` (``2 n + 1``): the caller's arrays,
+    overwritten (see the module docstring).
 
     Per level, on its active rows only (a row with activation 0 changes
     nothing: its column of ``T`` and of ``W`` is zero):
@@ -704,9 +734,9 @@ def icat_cascade(
     """
     L = offsets.size - 1
     out[:] = 0.0
+    ranks[:] = 0
     rho = out[:n]
     rho_prefix = out[n : 2 * n]
-    ranks = out[2 * n : 2 * n + L]
     out[-1] = _largest(J)
     if out[-1] > limit:
         return
