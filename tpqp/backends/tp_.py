@@ -292,7 +292,11 @@ class AnalyticCascade(Backend):
         (:meth:`_precheck` then only words the refusal). A hierarchy with a
         hard level goes to :meth:`_solve_hard`: its key below holds a -1,
         for which no buffers are ever made, so the test costs nothing on the
-        hot path.
+        hot path. The kernel is called through its compiled entry for the
+        buffers' argument types (:func:`~tpqp.kernels.analytic.entry_point`),
+        which a split's stacked rows share (float64 C-contiguous arrays, made
+        so by :func:`~tpqp.level.split_levels`); the ranks are read from the
+        buffers' int64 array.
         """
         # per thread: a solver shared between threads never packs two stacks
         # into the same buffers at once
