@@ -26,7 +26,10 @@ packing into fresh arrays, ``Solution``), and what a new step's
 
 Each entry is timed warm (10 calls in a row, per call: the steady state
 of a loop) and cold (its first call after the previous entry's, clock
-read included); ratios are taken warm to warm and cold to cold.
+read included); ratios are taken warm to warm and cold to cold. The CPU
+clock is a system call (about 4 us on a virtual machine): a warm time
+carries a tenth of one, about 0.4 us per call, which ``--batch 100``
+(calls in a row) cuts to 0.04 us.
 
 Times are per-call CPU time of the thread (``time.thread_time_ns``) by
 default: on a shared machine, wall time inflates long calls (the plain
@@ -34,7 +37,7 @@ reference, preempted mid-call) more than short ones and flatters the
 ratios; ``--clock wall`` uses ``time.perf_counter_ns``.
 
 Usage: python benchmarks/bench_analytic.py [--repeat N] [--seed S] [--compile]
-       [--clock cpu|wall] [--n 13|9|6 ...] [--no-first-call]
+       [--clock cpu|wall] [--n 13|9|6 ...] [--no-first-call] [--batch B]
 """
 
 from __future__ import annotations
@@ -183,7 +186,7 @@ def interleaved(
     return warm, cold
 
 
-def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
+def run_stack(n: int, seed: int, repeat: int, clock: str, batch: int = 10) -> None:
     """Time every backend and the overhead parts on the n-variable stack."""
     levels = stack(seed, n)
     solvers = {
@@ -230,13 +233,13 @@ def run_stack(n: int, seed: int, repeat: int, clock: str) -> None:
     for name in ("tp", "icat"):  # the split's fast path gives the packing path's answer
         a, b = (solvers[f"{name} numba"].solve(lv).ydot for lv in (levels, split))
         assert np.array_equal(a, b), f"{name}: split_levels changed the answer"
-    times, cold = interleaved(calls, repeat, CLOCK[clock])
+    times, cold = interleaved(calls, repeat, CLOCK[clock], batch)
     base = float(np.median(times["plain icat (2 SVDs/level)"]))
     base_cold = float(np.median(cold["plain icat (2 SVDs/level)"]))
     icat_numpy = float(np.median(times["icat numpy"]))
     print(
         f"\nstack: n = {n}, {len(levels)} levels, rows {[lv.m for lv in levels]}; "
-        f"{repeat} interleaved rounds (1 cold call, then 10 warm calls), {clock} time, "
+        f"{repeat} interleaved rounds (1 cold call, then {batch} warm calls), {clock} time, "
         f"BLAS threads = {os.environ['OPENBLAS_NUM_THREADS']}"
     )
     print(f"max |icat - plain| = {gap:.2e}")
@@ -264,11 +267,12 @@ def main() -> None:
         "--n", type=int, action="append", choices=sorted(SIZES), help="only these stacks"
     )
     parser.add_argument("--no-first-call", action="store_true", help="skip the fresh process")
+    parser.add_argument("--batch", type=int, default=10, help="warm calls in a row per round")
     args = parser.parse_args()
     if not args.no_first_call:
         first_call(args.compile)
     for n in args.n or SIZES:
-        run_stack(n, args.seed, args.repeat, args.clock)
+        run_stack(n, args.seed, args.repeat, args.clock, args.batch)
 
 
 if __name__ == "__main__":
