@@ -130,3 +130,31 @@ def test_a_solver_that_solved_pickles_and_solves_again(name):
     np.testing.assert_array_equal(again.ydot, answer.ydot)
     assert again.ranks == answer.ranks
     np.testing.assert_array_equal(clone.solve(split_copy(levels)).ydot, answer.ydot)
+
+
+def test_with_numba_jit_disabled_the_backends_run_the_kernels_as_python():
+    """``NUMBA_DISABLE_JIT=1`` (numba's debugging switch): njit returns the Python function."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, tpqp\n"
+        "from tpqp.kernels import analytic\n"
+        "assert not hasattr(analytic.icat_cascade, 'compile')\n"
+        "rng = np.random.default_rng(4)\n"
+        "levels = [tpqp.Level(rng.standard_normal((m, 4)), rng.uniform(-1, 1, m),\n"
+        "                     activation=rng.uniform(0.2, 1, m)) for m in (2, 1, 3)]\n"
+        "for name in ('tp', 'icat'):\n"
+        "    got = tpqp.Solver(name).solve(levels)\n"
+        "    want = tpqp.Solver(name, kernel='numpy').solve(levels)\n"
+        "    assert np.abs(got.ydot - want.ydot).max() <= 1e-10, name\n"
+        "    assert got.ranks == want.ranks, name\n"
+        "print('ok')\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    run = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "ok"

@@ -79,9 +79,13 @@ def entry_point(kernel: Any, args: tuple[Any, ...]) -> Callable[..., None]:
     type it was compiled for without checking it: the caller must pass values
     of the types of ``args`` at every call (the analytic backends pass their
     packing buffers or a split's stacked rows, float64 C-contiguous arrays
-    alike, and the same Python numbers).
+    alike, and the same Python numbers). Under ``NUMBA_DISABLE_JIT=1`` the
+    kernel is its Python function, returned as it is.
     """
-    return kernel.compile(tuple(typeof(value) for value in args))
+    compile_for = getattr(kernel, "compile", None)
+    if compile_for is None:  # NUMBA_DISABLE_JIT: njit gave the Python function back
+        return kernel
+    return compile_for(tuple(typeof(value) for value in args))
 
 
 def split_output(out: np.ndarray, ranks: np.ndarray) -> tuple[np.ndarray, ...]:
