@@ -58,11 +58,14 @@ def manipulability_gradient(
 ) -> float:
     """``mu = prod(svd(J6[first:last, :joints]))`` and its gradient over the arm joints.
 
-    The same formulas as ``ManipulabilityTask._evaluate_numpy``:
-    ``G = U diag(prod_{i != k} s_i) V^T`` (zero outside rows
-    ``first:last``), then ``dmu/dq_j = w_j . sum_{i >= j} (v_i x Gv_i + w_i x
-    Gw_i) + v_j . sum_{i < j} (Gv_i x w_i)``, each sum accumulated in one
-    pass over the joints.
+    The formulas of ``ManipulabilityTask._evaluate_numpy``: ``G = dmu/dJr =
+    U diag(prod_{i != k} s_i) V^T`` (zero outside rows ``first:last``), from
+    a Householder QR of the rows' arm Jacobian ``Jr`` where it is well
+    conditioned (:func:`_product_gradient_qr`: the same ``mu`` and ``G`` to
+    round-off, a fraction of an SVD's cost), else from its SVD
+    (:func:`_product_gradient_svd`); then ``dmu/dq_j = w_j . sum_{i >= j}
+    (v_i x Gv_i + w_i x Gw_i) + v_j . sum_{i < j} (Gv_i x w_i)``, each sum
+    accumulated in one pass over the joints.
 
     Args:
         J6: frame Jacobian, rows ``[v; w]``, shape (6, >= joints); the arm
@@ -81,31 +84,10 @@ def manipulability_gradient(
     for i in range(r):
         for j in range(l):
             Jr[i, j] = J6[first + i, j]
-    U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
-    k = s.shape[0]
-    mu = 1.0
-    for i in range(k):
-        mu *= s[i]
-    others = np.empty(k)  # coefficient of each singular value in d(prod s)
-    if s[k - 1] > 1e-9 * s[0]:
-        for i in range(k):
-            others[i] = mu / s[i]
-    else:  # (near-)singular: the products of the others, no division
-        prefix = 1.0
-        for i in range(k):
-            others[i] = prefix
-            prefix *= s[i]
-        suffix = 1.0
-        for i in range(k - 1, -1, -1):
-            others[i] *= suffix
-            suffix *= s[i]
     G = np.zeros((6, l))
-    for a in range(r):
-        for b in range(l):
-            total = 0.0
-            for i in range(k):
-                total += U[a, i] * others[i] * Vt[i, b]
-            G[first + a, b] = total
+    mu = _product_gradient_qr(Jr, G[first:last])
+    if mu < 0.0:  # (near-)singular or ill-conditioned: the SVD formulas
+        mu = _product_gradient_svd(Jr, G[first:last])
     a0 = a1 = a2 = 0.0  # sum over i >= j of v_i x Gv_i + w_i x Gw_i
     for j in range(l - 1, -1, -1):
         v0, v1, v2 = J6[0, j], J6[1, j], J6[2, j]
@@ -124,6 +106,147 @@ def manipulability_gradient(
         b0 += g1 * w2 - g2 * w1
         b1 += g2 * w0 - g0 * w2
         b2 += g0 * w1 - g1 * w0
+    return mu
+
+
+#: the largest ``||R||_F ||R^-1||_F`` (a bound on the condition number of the Jacobian)
+#: for which :func:`_product_gradient_qr` answers: its round-off then stays near 1e-13
+#: (relative) of the SVD formulas
+QR_CONDITION_LIMIT = 1e5
+
+
+@njit(cache=True)
+def _product_gradient_svd(Jr: np.ndarray, G: np.ndarray) -> float:
+    """``mu = prod(s)`` of ``Jr = U S V^T`` and ``G = dmu/dJr = U diag(prod_{i != k} s_i) V^T``.
+
+    ``ManipulabilityTask._evaluate_numpy``'s formulas, singular states included
+    (there the products of the other singular values, without division).
+
+    Args:
+        Jr: the rows' arm Jacobian, shape (r, l), C-contiguous.
+        G: output, shape (r, l).
+    """
+    r, l = Jr.shape  # noqa: E741
+    U, s, Vt = np.linalg.svd(Jr, full_matrices=False)
+    k = s.shape[0]
+    mu = 1.0
+    for i in range(k):
+        mu *= s[i]
+    others = np.empty(k)  # coefficient of each singular value in d(prod s)
+    if s[k - 1] > 1e-9 * s[0]:
+        for i in range(k):
+            others[i] = mu / s[i]
+    else:  # (near-)singular: the products of the others, no division
+        prefix = 1.0
+        for i in range(k):
+            others[i] = prefix
+            prefix *= s[i]
+        suffix = 1.0
+        for i in range(k - 1, -1, -1):
+            others[i] *= suffix
+            suffix *= s[i]
+    for a in range(r):
+        for b in range(l):
+            total = 0.0
+            for i in range(k):
+                total += U[a, i] * others[i] * Vt[i, b]
+            G[a, b] = total
+    return mu
+
+
+@njit(cache=True)
+def _product_gradient_qr(Jr: np.ndarray, G: np.ndarray) -> float:
+    """:func:`_product_gradient_svd` from a Householder QR, or -1 where it is ill-conditioned.
+
+    With ``M = Jr^T`` (``r <= l``) or ``M = Jr`` (``r > l``), shape (p, k),
+    ``p >= k``, and its thin QR ``M = Q R``: the product of the singular
+    values is ``mu = |prod_i R_ii|`` (``sqrt(det(Jr Jr^T))``, or of
+    ``Jr^T Jr``), and for a full-rank ``Jr`` the SVD's ``G = mu (Jr^+)^T``,
+    i.e. ``mu R^{-1} Q^T`` (``r <= l``) or ``mu Q R^{-T}`` (``r > l``). The
+    QR works on ``Jr`` itself, not on ``Jr Jr^T``: its round-off grows with
+    the condition number of ``Jr``, as the SVD's, not with its square.
+
+    Returns:
+        ``mu`` (``G`` written), or -1 (``G`` not written) when
+        ``||R||_F ||R^{-1}||_F`` (at least the condition number of ``Jr``) is
+        above :data:`QR_CONDITION_LIMIT` or not finite: near a singularity
+        the SVD answers.
+    """
+    r, l = Jr.shape  # noqa: E741
+    wide = r <= l
+    p, k = (l, r) if wide else (r, l)
+    A = np.empty((p, k))  # M, reduced to R in place (its upper triangle)
+    for i in range(p):
+        for j in range(k):
+            A[i, j] = Jr[j, i] if wide else Jr[i, j]
+    V = np.zeros((p, k))  # the Householder vectors, column j from row j
+    beta = np.zeros(k)
+    for j in range(k):
+        norm = 0.0
+        for i in range(j, p):
+            norm += A[i, j] * A[i, j]
+        norm = math.sqrt(norm)
+        if norm == 0.0:
+            return -1.0
+        alpha = -norm if A[j, j] >= 0.0 else norm
+        size = 0.0
+        for i in range(j, p):
+            V[i, j] = A[i, j]
+        V[j, j] -= alpha
+        for i in range(j, p):
+            size += V[i, j] * V[i, j]
+        beta[j] = 2.0 / size
+        A[j, j] = alpha
+        for i in range(j + 1, p):
+            A[i, j] = 0.0
+        for c in range(j + 1, k):
+            dot = 0.0
+            for i in range(j, p):
+                dot += V[i, j] * A[i, c]
+            dot *= beta[j]
+            for i in range(j, p):
+                A[i, c] -= dot * V[i, j]
+    # R^{-1} (upper triangular), and the Frobenius norms of R and R^{-1}
+    Ri = np.zeros((k, k))
+    r_size = ri_size = 0.0
+    for j in range(k):
+        Ri[j, j] = 1.0 / A[j, j]
+        for i in range(j - 1, -1, -1):
+            total = 0.0
+            for c in range(i + 1, j + 1):
+                total += A[i, c] * Ri[c, j]
+            Ri[i, j] = -total / A[i, i]
+        for i in range(j + 1):
+            r_size += A[i, j] * A[i, j]
+            ri_size += Ri[i, j] * Ri[i, j]
+    if not math.sqrt(r_size * ri_size) <= QR_CONDITION_LIMIT:  # NaN too
+        return -1.0
+    mu = 1.0
+    for j in range(k):
+        mu *= A[j, j]
+    mu = abs(mu)
+    # the thin Q (p, k): the reflections applied to the first k columns of the identity
+    Q = np.zeros((p, k))
+    for j in range(k):
+        Q[j, j] = 1.0
+    for j in range(k - 1, -1, -1):
+        for c in range(k):
+            dot = 0.0
+            for i in range(j, p):
+                dot += V[i, j] * Q[i, c]
+            dot *= beta[j]
+            for i in range(j, p):
+                Q[i, c] -= dot * V[i, j]
+    for a in range(r):
+        for b in range(l):
+            total = 0.0
+            if wide:  # G = mu R^{-1} Q^T: G[a, b] = mu sum_c Ri[a, c] Q[b, c]
+                for c in range(a, k):
+                    total += Ri[a, c] * Q[b, c]
+            else:  # G = mu Q R^{-T}: G[a, b] = mu sum_c Q[a, c] Ri[b, c]
+                for c in range(b, k):
+                    total += Q[a, c] * Ri[b, c]
+            G[a, b] = mu * total
     return mu
 
 
