@@ -49,6 +49,8 @@ __all__ = [
 ]
 
 _set = object.__setattr__
+#: the fields a level of split_checked makes on first read (Level.__getattr__)
+_ARRAY_FIELDS = frozenset(("J", "xdot", "activation", "lower", "upper"))
 _FLOAT = np.dtype(np.float64)
 _sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
 
@@ -187,7 +189,19 @@ class Level:
         n: number of variables (size of ``ydot``).
     """
 
-    __slots__ = ("J", "xdot", "activation", "lower", "upper", "hard", "name", "m", "n", "_stack")
+    __slots__ = (
+        "J",
+        "xdot",
+        "activation",
+        "lower",
+        "upper",
+        "hard",
+        "name",
+        "m",
+        "n",
+        "_stack",
+        "_rows",
+    )
 
     J: NDArray[np.float64]
     xdot: NDArray[np.float64]
@@ -199,6 +213,7 @@ class Level:
     m: int
     n: int
     _stack: StackedRows | None  # the split that made it (None: built alone)
+    _rows: slice | None  # its rows in the split's arrays, made for it alone (None: built alone)
 
     def __init__(
         self,
@@ -295,6 +310,7 @@ class Level:
         _set(self, "m", m)
         _set(self, "n", n)
         _set(self, "_stack", None)  # built alone: no stacked source (see stacked_source)
+        _set(self, "_rows", None)
 
     @classmethod
     def from_arrays(
@@ -327,6 +343,30 @@ class Level:
         if _fast_fill(level, J, xdot, activation, lower, upper, hard, name):
             return level
         return cls(J, xdot, activation, lower, upper, hard, name)
+
+    def __getattr__(self, field: str) -> Any:
+        """The array fields of a level of :func:`split_checked`, made on their first read.
+
+        Called by Python only for a slot not set yet: a level of a split
+        holds its rows (``_rows``) and the split's read-only arrays
+        (``_stack``) and makes the views ``J``, ``xdot``, ``activation``,
+        ``lower`` and ``upper`` of its rows when one of them is first read
+        (a backend given the whole split reads the stacked arrays and never
+        asks). They are the same read-only views, of the same memory, as
+        made eagerly; a level built alone has them from the start.
+        """
+        if field in _ARRAY_FIELDS:
+            stack = object.__getattribute__(self, "_stack")
+            if stack is not None:
+                rows = object.__getattribute__(self, "_rows")
+                J, V = stack.frozen
+                _set(self, "J", J[rows])
+                _set(self, "xdot", V[0, rows])
+                _set(self, "activation", V[1, rows])
+                _set(self, "lower", V[2, rows])
+                _set(self, "upper", V[3, rows])
+                return object.__getattribute__(self, field)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {field!r}")
 
     # --- immutability -----------------------------------------------------------
 
@@ -573,31 +613,21 @@ def split_checked(
         for rows, flag, name in zip(slices, hard, names, strict=True):  # the first bad one raises
             Level(J[rows], V[0, rows], V[1, rows], V[2, rows], V[3, rows], flag, name)
     stack = StackedRows(J, V)  # before the freeze: its views stay writeable (see there)
-    J.flags.writeable = False
-    V.flags.writeable = False
-    xdot, activation, lower, upper = V
+    J.setflags(write=False)  # (cheaper than through ndarray.flags)
+    V.setflags(write=False)
     n = J.shape[1]
     levels: list[Level] = []
     append = levels.append
-    views: list[NDArray[np.float64]] = []
-    view = views.append
+    tokens: list[slice] = []
+    token = tokens.append
     for rows, flag, name in zip(slices, hard, names, strict=True):
-        level = _Unfrozen(
-            J[rows],
-            xdot[rows],
-            activation[rows],
-            lower[rows],
-            upper[rows],
-            flag,
-            name,
-            rows.stop - rows.start,
-            n,
-            stack,
-        )
+        start, stop = rows.start, rows.stop
+        own = slice(start, stop)  # a new object: the level's identity in stacked_source
+        level = _Unfrozen(flag, name, stop - start, n, stack, own)
         level.__class__ = Level  # type: ignore[assignment]  # same slots: see _Unfrozen
-        view(level.J)
+        token(own)
         append(cast(Level, level))
-    stack.views = views
+    stack.views = tokens
     return levels
 
 
@@ -622,19 +652,26 @@ class StackedRows:
         xdot, activation, lower, upper: the row vectors, shape (M,) each,
             C-contiguous (rows of the stacked ``V``).
         n: number of variables.
-        views: each level's ``J``, in order: the levels' identity (a level's
-            ``J`` is a view made for it alone and its fields cannot be
-            reassigned).
+        views: each level's rows (a ``slice`` made for it alone, which its
+            ``_rows`` holds and which cannot be reassigned), in order: the
+            levels' identity.
+        frozen: ``(J, V)`` themselves, read-only once split: what the levels
+            make their fields from.
     """
 
-    __slots__ = ("J", "xdot", "activation", "lower", "upper", "n", "views")
+    __slots__ = ("J", "xdot", "activation", "lower", "upper", "n", "views", "frozen")
 
     def __init__(self, J: NDArray[np.float64], V: NDArray[np.float64]) -> None:
         # views made before split_checked freezes J and V: they stay writeable
         self.J = J.view()
-        self.xdot, self.activation, self.lower, self.upper = V
+        # indexed, not unpacked: iterating over an ndarray costs three times more
+        self.xdot = V[0]
+        self.activation = V[1]
+        self.lower = V[2]
+        self.upper = V[3]
         self.n: int = J.shape[1]
-        self.views: list[NDArray[np.float64]] = []
+        self.views: list[slice] = []
+        self.frozen = (J, V)
 
 
 def stacked_source(levels: Sequence[Level]) -> StackedRows | None:
@@ -646,58 +683,46 @@ def stacked_source(levels: Sequence[Level]) -> StackedRows | None:
     of the returned arrays, ``offsets`` the running sum of the levels'
     ``m``. Anything else (levels built one by one, levels of two calls, out of
     order, one missing or repeated, not a Level) gives None: the caller packs
-    the levels itself. The test is one identity comparison per level.
+    the levels itself. The test is one identity comparison per level (each
+    level of a split holds a ``slice`` object made for it alone, the split
+    the list of them).
     """
     try:
         stack = levels[0]._stack
         if stack is None:
             return None
         views = stack.views
-        # every level's J is the split's view of its rows: one identity test each
-        if len(levels) == len(views) and all(map(is_, map(_jacobian_of, levels), views)):
+        if len(levels) == len(views) and all(map(is_, map(_rows_of, levels), views)):
             return stack
     except (AttributeError, IndexError, KeyError, TypeError):
         pass  # not a sequence of levels: validate_hierarchy says why
     return None
 
 
-_jacobian_of = attrgetter("J")
+_rows_of = attrgetter("_rows")
 
 
 class _Unfrozen:
     """A :class:`Level`'s memory layout without its frozen ``__setattr__``: fills it fast.
 
-    :func:`split_levels` fills one with plain attribute stores and turns it
+    :func:`split_checked` fills one with plain attribute stores and turns it
     into a Level by assigning ``__class__`` (allowed: the same slots on the
-    same base), about half the cost of nine ``object.__setattr__`` calls,
-    which counts at eight levels per control step.
+    same base), about half the cost of ``object.__setattr__`` calls, which
+    counts at eight levels per control step. The array fields are left
+    unset: :meth:`Level.__getattr__` makes them on their first read.
     """
 
     __slots__ = Level.__slots__
 
     def __init__(
-        self,
-        J: NDArray[np.float64],
-        xdot: NDArray[np.float64],
-        activation: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        hard: bool,
-        name: str,
-        m: int,
-        n: int,
-        stack: StackedRows,
+        self, hard: bool, name: str, m: int, n: int, stack: StackedRows, rows: slice
     ) -> None:
-        self.J = J
-        self.xdot = xdot
-        self.activation = activation
-        self.lower = lower
-        self.upper = upper
         self.hard = hard
         self.name = name
         self.m = m
         self.n = n
         self._stack = stack
+        self._rows = rows
 
 
 def validate_hierarchy(levels: Sequence[Level]) -> int:
