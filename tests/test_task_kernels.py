@@ -163,7 +163,7 @@ def _kernel_rows(task_list, values, transitions, n=3):
     shapes = [((x.shape[0], n), x.shape) for x in values]
     plan = _plan(task_list, shapes)
     assert plan is not None
-    entries, row_constants, segments, _ = plan
+    row_constants, segments = plan.row_constants, plan.segments
     targets = [
         task.target if isinstance(task, tasks.EqualityTask) else task.rate
         for task in task_list

@@ -27,7 +27,7 @@ import math
 import numbers
 from collections.abc import Iterable, Sequence
 from operator import attrgetter, is_
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -626,7 +626,7 @@ def split_checked(
         level = _Unfrozen(flag, name, stop - start, n, stack, own)
         level.__class__ = Level  # type: ignore[assignment]  # same slots: see _Unfrozen
         token(own)
-        append(cast(Level, level))
+        append(level)  # type: ignore[arg-type]  # a Level now (typing.cast: a Python call)
     stack.views = tokens
     return levels
 

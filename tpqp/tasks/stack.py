@@ -13,6 +13,8 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
+from itertools import repeat
+from operator import attrgetter, is_, itemgetter
 
 import numpy as np
 
@@ -42,13 +44,79 @@ _Layout = tuple[_Shapes, list[slice], list[bool], list[str], tuple[object, ...]]
 #: how the compiled build reads a task's target: EqualityTask.target, VelocityTask.rate,
 #: none (an InequalityTask: its thresholds, recorded once)
 _TARGET, _RATE, _THRESHOLDS = 0, 1, 2
-#: what PriorityStack._compiled_levels reads: see _plan
-_Plan = tuple[
-    list[tuple[Task, tuple[int, ...], tuple[int, ...], int, object, float, float]],
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-]
+_model_of = attrgetter("_bound_model")
+_gain_of = attrgetter("gain")
+_max_rate_of = attrgetter("max_rate")
+_thresholds_of = attrgetter("_row_constants")
+_shape_of = attrgetter("shape")
+_group_key = attrgetter("tasks", "hard", "name")
+_value_of, _jacobian_of = itemgetter(0), itemgetter(1)
+_min, _max = np.minimum.reduce, np.maximum.reduce
+
+
+class _Plan:
+    """What :meth:`PriorityStack._compiled_levels` reads, recorded by :func:`_plan`.
+
+    Attributes:
+        entries: per task ``(task, J shape, x shape, source, thresholds,
+            gain, max_rate)``, as recorded (a change drops the plan).
+        row_constants: the rows' constants of
+            :func:`tpqp.tasks._kernels.stack_rows`, shape (7, M).
+        segments: the tasks' segments of ``stack_rows``, shape (T, 6).
+        ones: T ones (the transition activations of a stack without actions).
+        tasks, gains, max_rates, J_shapes, x_shapes: the same per task, as
+            lists: the build checks each of them in one C-level pass.
+        sourced: per equality or velocity task, in stack order, the getter of
+            its target or rate and the task; target_shapes their shapes.
+        bounded, thresholds: the inequality tasks and their recorded
+            thresholds (``_row_constants``, compared by identity).
+        ids: ``id`` of every task (the keys of the transition activations).
+        model, groups: the robot's model and, per group, ``(tasks, hard,
+            name)`` (set by :meth:`PriorityStack._levels`).
+    """
+
+    __slots__ = (
+        "entries",
+        "row_constants",
+        "segments",
+        "ones",
+        "tasks",
+        "gains",
+        "max_rates",
+        "J_shapes",
+        "x_shapes",
+        "sourced",
+        "target_shapes",
+        "bounded",
+        "thresholds",
+        "ids",
+        "model",
+        "groups",
+    )
+
+    def __init__(
+        self,
+        entries: list[tuple[Task, tuple[int, ...], tuple[int, ...], int, object, float, float]],
+        row_constants: np.ndarray,
+        segments: np.ndarray,
+    ) -> None:
+        self.entries = entries
+        self.row_constants = row_constants
+        self.segments = segments
+        self.ones = np.ones(len(entries))
+        self.tasks = [entry[0] for entry in entries]
+        self.J_shapes = [entry[1] for entry in entries]
+        self.x_shapes = [entry[2] for entry in entries]
+        self.gains = [entry[5] for entry in entries]
+        self.max_rates = [entry[6] for entry in entries]
+        getters = {_TARGET: attrgetter("target"), _RATE: attrgetter("rate")}
+        self.sourced = [(getters[e[3]], e[0]) for e in entries if e[3] != _THRESHOLDS]
+        self.target_shapes = [e[2] for e in entries if e[3] != _THRESHOLDS]
+        self.bounded = [e[0] for e in entries if e[3] == _THRESHOLDS]
+        self.thresholds = [e[4] for e in entries if e[3] == _THRESHOLDS]
+        self.ids = [id(task) for task in self.tasks]
+        self.model: object = None
+        self.groups: list[tuple[object, ...]] = []
 
 
 class PriorityGroup:
@@ -386,7 +454,10 @@ class PriorityStack:
         shapes = [(r.J.shape, r.J.shape[:1]) for r in flat]
         self._layout = (shapes, slices, hard, names, self._structure(robot))
         if self.kernel == "numba":
-            self._plan = _plan(self.tasks, shapes)
+            plan = self._plan = _plan(self.tasks, shapes)
+            if plan is not None:
+                plan.model = robot.model
+                plan.groups = list(map(_group_key, groups))
         return levels
 
     def _compiled_levels(
@@ -411,45 +482,36 @@ class PriorityStack:
         path then handles it, raises its errors and records them again.
         """
         layout = self._layout
-        if layout is None or self._structure(robot) != layout[4]:
-            return self._drop_plan()
         model = robot.model
-        entries, row_constants, segments, ones = plan
-        values: list[np.ndarray] = []
-        jacobians: list[np.ndarray] = []
-        targets: list[np.ndarray] = []
-        for task, J_shape, x_shape, source, recorded, gain, max_rate in entries:
-            if (
-                task._bound_model is not model
-                or task.gain is not gain
-                or task.max_rate is not max_rate
-            ):
-                return self._drop_plan()
-            x, J = task._evaluate(robot)
-            if not (J.shape == J_shape and x.shape == x_shape):
-                return self._drop_plan()
-            values.append(x)
-            jacobians.append(J)
-            if source == _TARGET:
-                target = task.target  # type: ignore[attr-defined]
-            elif source == _RATE:
-                target = task.rate  # type: ignore[attr-defined]
-            elif task._row_constants is recorded:  # type: ignore[attr-defined]
-                continue  # thresholds: recorded in row_constants
-            else:
-                return self._drop_plan()
-            if target.shape != x_shape:
-                return self._drop_plan()
-            targets.append(target)
+        tasks = plan.tasks
+        # every check a C-level pass over the tasks (identity tests, list comparisons)
+        if (
+            layout is None
+            or model is not plan.model
+            or list(map(_group_key, self.groups)) != plan.groups
+            or not all(map(is_, map(_model_of, tasks), repeat(model)))
+            or not all(map(is_, map(_gain_of, tasks), plan.gains))
+            or not all(map(is_, map(_max_rate_of, tasks), plan.max_rates))
+        ):
+            return self._drop_plan()
+        pairs = [task._evaluate(robot) for task in tasks]
+        values: list[np.ndarray] = list(map(_value_of, pairs))
+        jacobians: list[np.ndarray] = list(map(_jacobian_of, pairs))
+        # targets and rates read at every build: a new goal applies at once
+        targets = [get(task) for get, task in plan.sourced]
+        if (
+            list(map(_shape_of, jacobians)) != plan.J_shapes
+            or list(map(_shape_of, values)) != plan.x_shapes
+            or list(map(_shape_of, targets)) != plan.target_shapes
+            or not all(map(is_, map(_thresholds_of, plan.bounded), plan.thresholds))
+        ):
+            return self._drop_plan()
         if transitions:
-            get = transitions.get
-            weights = [get(id(entry[0]), 1.0) for entry in entries]
-            for weight in weights:
-                if not 0.0 <= weight <= 1.0:
-                    return self._drop_plan()  # Task.compute names the task
-            activations = np.array(weights, dtype=float)
+            activations = np.array(list(map(transitions.get, plan.ids, repeat(1.0))), dtype=float)
+            if not (_min(activations) >= 0.0 and _max(activations) <= 1.0):  # NaN fails too
+                return self._drop_plan()  # Task.compute names the task
         else:
-            activations = ones
+            activations = plan.ones
         try:
             J = np.concatenate(jacobians, axis=0)
             X = np.concatenate(values + targets)
@@ -463,7 +525,7 @@ class PriorityStack:
             from ._kernels import stack_rows  # numba: on first use only
 
             kernel = self._stack_rows = stack_rows
-        valid = kernel(J, X, row_constants, segments, activations, V)
+        valid = kernel(J, X, plan.row_constants, plan.segments, activations, V)
         _, slices, hard, names, _ = layout
         levels = split_checked(J, V, slices, hard, names, values_checked=valid)
         return levels, partial(_task_rows, layout[4], values, jacobians, V)
@@ -534,11 +596,10 @@ def _plan(tasks: list[Task], shapes: _Shapes) -> _Plan | None:
     rows, through the numpy path.
 
     Returns:
-        Per task ``(task, J shape, x shape, source, thresholds, gain,
-        max_rate)`` (the last three as recorded: a change drops the plan);
-        the rows' constants, shape (7, M), and the tasks' segments, shape
-        (T, 6), of :func:`tpqp.tasks._kernels.stack_rows`; and T ones (the
-        transition activations of a stack without actions).
+        The :class:`_Plan`: per task ``(task, J shape, x shape, source,
+        thresholds, gain, max_rate)`` (the last three as recorded: a change
+        drops the plan); the rows' constants, shape (7, M), and the tasks'
+        segments, shape (T, 6), of :func:`tpqp.tasks._kernels.stack_rows`.
     """
     from ._kernels import RULE_MAXIMUM, RULE_MINIMUM, RULE_NEARER, RULE_RATE, RULE_TARGET
 
@@ -586,8 +647,7 @@ def _plan(tasks: list[Task], shapes: _Shapes) -> _Plan | None:
         first += m
     row_constants = np.array(constants, dtype=float).reshape(first, 7).T.copy()
     table = np.array(segments, dtype=float).reshape(-1, 6)
-    ones = np.ones(len(entries))
-    return entries, row_constants, table, ones
+    return _Plan(entries, row_constants, table)
 
 
 def _rows_aligned(flat: list[TaskRows]) -> bool:
