@@ -38,7 +38,6 @@ Frame = str | int
 _QUATERNION_TOLERANCE = 1e-6
 _LOCAL_WORLD_ALIGNED = pin.LOCAL_WORLD_ALIGNED
 _FLOAT = np.dtype(np.float64)
-_sum = np.add.reduce
 
 
 class RobotModel:
@@ -184,7 +183,7 @@ class RobotModel:
             # which it updates in place): the homogeneous matrix, a new (4, 4) array, whose
             # blocks are returned as views (not contiguous: numpy and Pinocchio accept them)
             H = placement.homogeneous
-            H.flags.writeable = False
+            H.setflags(write=False)  # (cheaper than through ndarray.flags)
             pose = (H[:3, :3], H[:3, 3])
             self._poses[frame] = pose
         return pose
@@ -220,7 +219,7 @@ class RobotModel:
             J = pin.getFrameJacobian(self.model, self.data, fid, _LOCAL_WORLD_ALIGNED)
             if self._columns is not None:
                 J = J.take(self._columns, axis=1)
-            J.flags.writeable = False  # a new array either way
+            J.setflags(write=False)  # a new array either way
             self._jacobians[frame] = J
         return J
 
@@ -323,15 +322,16 @@ class RobotModel:
         """A new float64 copy of a configuration, checked as :meth:`_vector` checks it.
 
         A float64 ndarray of shape (nq,) with finite entries (one sum tells:
-        NaN and infinities propagate through it) is copied at once; anything
-        else, or a sum that overflows, goes through :meth:`_vector`, which
-        names the bad entry.
+        NaN and infinities propagate through it; summed as Python floats, a
+        fifth of a numpy reduction's cost on a few entries) is copied at
+        once; anything else, or a sum that overflows, goes through
+        :meth:`_vector`, which names the bad entry.
         """
         if (
             type(configuration) is np.ndarray
             and configuration.dtype == _FLOAT
             and configuration.shape == self._nq_shape
-            and math.isfinite(float(_sum(configuration)))
+            and math.isfinite(sum(configuration.tolist()))
         ):
             return configuration.copy()
         return self._vector(configuration, self.model.nq, "configuration")

@@ -287,15 +287,19 @@ class AltitudeTask(_VehicleTask, InequalityTask):
         else:
             self._fid = robot.frame_id(self.frame)
         self._check_rows(1)
+        # [n^T, 0]: the Jacobian's row from the whole frame Jacobian in one (1, 6) product
+        selector = np.zeros((1, 6))
+        selector[0, :3] = self.seafloor_normal
+        self._selector = selector
 
     def _evaluate(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        # n . (p - p_0) in Python floats; n^T J_v with ndarray.dot (cheaper than @ here)
+        # n . (p - p_0) in Python floats; n^T J_v as [n^T, 0] J6 (ndarray.dot: cheaper than
+        # @ here, and no slice nor reshape)
         p0, p1, p2 = robot.frame_pose(self._fid)[1].tolist()
         n0, n1, n2 = self.seafloor_normal.tolist()
         s0, s1, s2 = self.seafloor_point.tolist()
         x = n0 * (p0 - s0) + n1 * (p1 - s1) + n2 * (p2 - s2)
-        J = self.seafloor_normal.dot(robot.frame_jacobian(self._fid)[:3])
-        return np.array((x,)), J.reshape(1, -1)
+        return np.array((x,)), self._selector.dot(robot.frame_jacobian(self._fid))
 
 
 class VehicleMotionTask(_VehicleTask, VelocityTask):
