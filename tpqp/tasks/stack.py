@@ -44,14 +44,11 @@ _Layout = tuple[_Shapes, list[slice], list[bool], list[str], tuple[object, ...]]
 #: how the compiled build reads a task's target: EqualityTask.target, VelocityTask.rate,
 #: none (an InequalityTask: its thresholds, recorded once)
 _TARGET, _RATE, _THRESHOLDS = 0, 1, 2
-_model_of = attrgetter("_bound_model")
-_gain_of = attrgetter("gain")
-_max_rate_of = attrgetter("max_rate")
+_binding_of = attrgetter("_bound_model", "gain", "max_rate")
 _thresholds_of = attrgetter("_row_constants")
 _shape_of = attrgetter("shape")
 _group_key = attrgetter("tasks", "hard", "name")
 _value_of, _jacobian_of = itemgetter(0), itemgetter(1)
-_min, _max = np.minimum.reduce, np.maximum.reduce
 
 
 class _Plan:
@@ -64,8 +61,12 @@ class _Plan:
             :func:`tpqp.tasks._kernels.stack_rows`, shape (7, M).
         segments: the tasks' segments of ``stack_rows``, shape (T, 6).
         ones: T ones (the transition activations of a stack without actions).
-        tasks, gains, max_rates, J_shapes, x_shapes: the same per task, as
-            lists: the build checks each of them in one C-level pass.
+        tasks, J_shapes, x_shapes: the same per task, as lists: the build
+            checks each of them in one C-level pass.
+        bindings: per task ``(model, gain, max_rate)`` as recorded (the
+            model set by :meth:`PriorityStack._levels`), compared as tuples
+            (identity first, then equality: an equal gain gives the same
+            rows).
         sourced: per equality or velocity task, in stack order, the getter of
             its target or rate and the task; target_shapes their shapes.
         bounded, thresholds: the inequality tasks and their recorded
@@ -81,8 +82,7 @@ class _Plan:
         "segments",
         "ones",
         "tasks",
-        "gains",
-        "max_rates",
+        "bindings",
         "J_shapes",
         "x_shapes",
         "sourced",
@@ -107,8 +107,7 @@ class _Plan:
         self.tasks = [entry[0] for entry in entries]
         self.J_shapes = [entry[1] for entry in entries]
         self.x_shapes = [entry[2] for entry in entries]
-        self.gains = [entry[5] for entry in entries]
-        self.max_rates = [entry[6] for entry in entries]
+        self.bindings: list[tuple[object, float, float]] = []
         getters = {_TARGET: attrgetter("target"), _RATE: attrgetter("rate")}
         self.sourced = [(getters[e[3]], e[0]) for e in entries if e[3] != _THRESHOLDS]
         self.target_shapes = [e[2] for e in entries if e[3] != _THRESHOLDS]
@@ -458,6 +457,7 @@ class PriorityStack:
             if plan is not None:
                 plan.model = robot.model
                 plan.groups = list(map(_group_key, groups))
+                plan.bindings = [(robot.model, e[5], e[6]) for e in plan.entries]
         return levels
 
     def _compiled_levels(
@@ -489,9 +489,7 @@ class PriorityStack:
             layout is None
             or model is not plan.model
             or list(map(_group_key, self.groups)) != plan.groups
-            or not all(map(is_, map(_model_of, tasks), repeat(model)))
-            or not all(map(is_, map(_gain_of, tasks), plan.gains))
-            or not all(map(is_, map(_max_rate_of, tasks), plan.max_rates))
+            or list(map(_binding_of, tasks)) != plan.bindings
         ):
             return self._drop_plan()
         pairs = [task._evaluate(robot) for task in tasks]
@@ -507,9 +505,11 @@ class PriorityStack:
         ):
             return self._drop_plan()
         if transitions:
-            activations = np.array(list(map(transitions.get, plan.ids, repeat(1.0))), dtype=float)
-            if not (_min(activations) >= 0.0 and _max(activations) <= 1.0):  # NaN fails too
-                return self._drop_plan()  # Task.compute names the task
+            weights = list(map(transitions.get, plan.ids, repeat(1.0)))
+            for weight in weights:  # Python floats: cheaper than numpy reductions here
+                if not 0.0 <= weight <= 1.0:  # NaN fails too
+                    return self._drop_plan()  # Task.compute names the task
+            activations = np.array(weights, dtype=float)
         else:
             activations = plan.ones
         try:
