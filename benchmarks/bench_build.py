@@ -17,18 +17,22 @@ so a disturbance of the shared machine hits all of them alike):
 - ``step``: ``set_configuration``, ``build`` and ``solve`` in one call, the
   whole control step but the integration.
 
-The table gives the phases as differences (``tasks = eval - kin``,
-``rows = build - eval``: the transition activations, every rate,
-activation and bound, the stacking and the levels) and the ratio
-``step / solve`` per backend. ``--tasks`` adds, per task, a new state then
-that task's value and Jacobian (its frames read first), less the state
-alone: the build computes the rows of every task in one pass, not one
-``Task.compute`` per task. Times are medians over ``--repeat`` rounds of
-the mean of ``--inner`` calls (``--cpu``: the process CPU clock, less
-disturbed by other processes). Compare runs by these ratios, not by their
-absolute times, on a shared machine. BLAS pinned to one thread. Last, the
-per-call overhead of ``tpqp.Solver.solve`` itself, with a backend that does
-nothing but return a ``Solution``.
+The table gives the phases as differences (``tasks = eval - kin``, ``rows
+= build - eval``: the transition activations, every rate, activation and
+bound, the stacking and the levels) and the ratio ``step / solve`` per
+backend, and ``in-step``: the solve's share of the step over the solve
+alone, ``(step - build) / solve``. Above 1, the solve costs more right
+after a build than in a loop of solves of the same levels (the build's
+work leaves the caches and branch predictors colder for it): that part of
+``step / solve`` is no cost of the build's own. ``--tasks`` adds, per
+task, a new state then that task's value and Jacobian (its frames read
+first), less the state alone: the build computes the rows of every task in
+one pass, not one ``Task.compute`` per task. Times are medians over
+``--repeat`` rounds of the mean of ``--inner`` calls (``--cpu``: the
+process CPU clock, less disturbed by other processes). Compare runs by
+these ratios, not by their absolute times, on a shared machine. BLAS
+pinned to one thread. Last, the per-call overhead of ``tpqp.Solver.solve``
+itself, with a backend that does nothing but return a ``Solution``.
 
 Runs against any tpqp tree on ``PYTHONPATH`` (the public API, plus the
 tasks' ``_evaluate`` to split the evaluation from the rows), so that a
@@ -187,13 +191,15 @@ def main(argv: list[str] | None = None) -> int:
 
     print(
         "times in us (medians); tasks = values and Jacobians, rows = rates, activations, "
-        "bounds, stacking and Level creation; step/s = whole step / solve"
+        "bounds, stacking and Level creation; step/s = whole step / solve; in-step = "
+        "(step - build) / solve"
     )
     head = f"{'scenario':<20} {'t':>4} {'M':>4} {'kin':>6} {'tasks':>6} {'rows':>6} {'build':>6}"
     for backend in BACKENDS:
-        head += f" {backend:>9} {'step/s':>6}"
+        head += f" {backend:>9} {'step/s':>6} {'in-step':>7}"
     print(head)
     ratios: dict[str, list[float]] = {backend: [] for backend in BACKENDS}
+    in_step: dict[str, list[float]] = {backend: [] for backend in BACKENDS}
     last_levels = None
     for name in args.scenario or SCENARIOS:
         try:
@@ -214,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
             for backend in BACKENDS:
                 solve, step = times[f"solve {backend}"], times[f"step {backend}"]
                 ratios[backend].append(step / solve)
-                line += f" {solve:9.1f} {step / solve:6.2f}"
+                in_step[backend].append((step - bd) / solve)
+                line += f" {solve:9.1f} {step / solve:6.2f} {(step - bd) / solve:7.2f}"
             print(line, flush=True)
             if args.tasks:
                 costs = _interleaved(_task_calls(scenario), args.repeat, args.inner)
@@ -225,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         if values:
             print(
                 f"step / solve with {backend}: median {np.median(values):.2f}, "
-                f"max {np.max(values):.2f}"
+                f"max {np.max(values):.2f}; (step - build) / solve: median "
+                f"{np.median(in_step[backend]):.2f}"
             )
     if last_levels is not None:
         total, alone = _solver_overhead(last_levels, args.repeat, args.inner)
