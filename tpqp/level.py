@@ -27,7 +27,7 @@ import math
 import numbers
 from collections.abc import Iterable, Sequence
 from operator import attrgetter, is_
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -344,29 +344,31 @@ class Level:
             return level
         return cls(J, xdot, activation, lower, upper, hard, name)
 
-    def __getattr__(self, field: str) -> Any:
-        """The array fields of a level of :func:`split_checked`, made on their first read.
+    if not TYPE_CHECKING:  # for type checkers a Level has its fields and nothing else
 
-        Called by Python only for a slot not set yet: a level of a split
-        holds its rows (``_rows``) and the split's read-only arrays
-        (``_stack``) and makes the views ``J``, ``xdot``, ``activation``,
-        ``lower`` and ``upper`` of its rows when one of them is first read
-        (a backend given the whole split reads the stacked arrays and never
-        asks). They are the same read-only views, of the same memory, as
-        made eagerly; a level built alone has them from the start.
-        """
-        if field in _ARRAY_FIELDS:
-            stack = object.__getattribute__(self, "_stack")
-            if stack is not None:
-                rows = object.__getattribute__(self, "_rows")
-                J, V = stack.frozen
-                _set(self, "J", J[rows])
-                _set(self, "xdot", V[0, rows])
-                _set(self, "activation", V[1, rows])
-                _set(self, "lower", V[2, rows])
-                _set(self, "upper", V[3, rows])
-                return object.__getattribute__(self, field)
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {field!r}")
+        def __getattr__(self, field: str) -> Any:
+            """The array fields of a level of :func:`split_checked`, made on their first read.
+
+            Called by Python only for a slot not set yet: a level of a split
+            holds its rows (``_rows``) and the split's read-only arrays
+            (``_stack``) and makes the views ``J``, ``xdot``, ``activation``,
+            ``lower`` and ``upper`` of its rows when one of them is first read
+            (a backend given the whole split reads the stacked arrays and never
+            asks). They are the same read-only views, of the same memory, as
+            made eagerly; a level built alone has them from the start.
+            """
+            if field in _ARRAY_FIELDS:
+                stack = object.__getattribute__(self, "_stack")
+                if stack is not None:
+                    rows = object.__getattribute__(self, "_rows")
+                    J, V = stack.frozen
+                    _set(self, "J", J[rows])
+                    _set(self, "xdot", V[0, rows])
+                    _set(self, "activation", V[1, rows])
+                    _set(self, "lower", V[2, rows])
+                    _set(self, "upper", V[3, rows])
+                    return object.__getattribute__(self, field)
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {field!r}")
 
     # --- immutability -----------------------------------------------------------
 
