@@ -150,8 +150,11 @@ class ManipulabilityTask(InequalityTask):
         frame: frame of the Jacobian (default: the robot's tool frame).
         kernel: ``"numba"`` (default) computes ``mu`` and its gradient in one
             compiled call (:func:`tpqp.tasks._kernels.manipulability_gradient`,
-            compiled or loaded from numba's cache on the first evaluation);
-            ``"numpy"`` in numpy, the reference the tests check it against.
+            compiled or loaded from numba's cache on the first evaluation),
+            from a Householder QR of ``J`` where it is well conditioned
+            (``G = mu (J^+)^T``, the same to round-off) and from its SVD
+            near a singularity; ``"numpy"`` in numpy (the SVD), the reference
+            the tests check it against.
         **kwargs: ``gain``, ``max_rate``, ``category``, ``name``.
 
     Raises:
