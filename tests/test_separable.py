@@ -197,7 +197,12 @@ def test_the_closed_form_is_the_level_qp_answer_on_random_separable_levels(backe
 
 
 def test_the_debias_rounds_converge_to_the_closed_form_at_epsilon_over_one_plus_epsilon():
-    """A box of unit rows: each proximal round divides the distance by ``(1 + eps) / eps``."""
+    """A box of unit rows: each proximal round divides the distance by ``(1 + eps) / eps``.
+
+    ``eps = 0.1`` makes the rate measurable; the closed form itself is taken
+    only where the rows' squared norms exceed ``SEPARABLE_MARGIN eps``, so it
+    is computed at the default ``eps``.
+    """
     rng = np.random.default_rng(5)
     eps = 0.1
     for _ in range(50):
@@ -205,7 +210,8 @@ def test_the_debias_rounds_converge_to_the_closed_form_at_epsilon_over_one_plus_
         c = rng.uniform(-1.0, 1.0, n)
         level = Level(np.eye(n), lower=c - 0.05, upper=c + 0.05)
         y, Z, held = np.zeros(n), np.eye(n), _Held(n)
-        step = prepare_level(0, level, y, Z, held, 1e-10, False, eps)
+        step = prepare_level(0, level, y, Z, held, 1e-10, False, 1e-10)
+        assert prepare_level(0, level, y, Z, held, 1e-10, False, eps).path == "qp"
         forced = prepare_level(0, level, y, Z, held, 1e-10, False, eps, separable=False)
         assert step.path == "separable" and step.y_new is not None and forced.qp is not None
         exact = np.clip(0.0, c - 0.05, c + 0.05)  # the interval's point nearest to 0
@@ -255,3 +261,117 @@ def test_a_held_row_the_point_leaves_sends_the_level_to_its_qp():
 def test_separable_is_a_boolean_option():
     with pytest.raises(tpqp.ProblemError, match="separable"):
         tpqp.Solver("hqp-daqp", separable="yes")
+
+
+def _edge_stacks(seed: int, count: int):
+    """Stacks whose first level has orthogonal rows at the edges of the closed form.
+
+    Rows a few orders below the level's largest (down to 1e-13 of it, above
+    the rank tolerance or below it), activations from 1e-12 to 1, one-sided,
+    two-sided and equality bounds, orthogonality perturbed in the last
+    digits; then a level of random rows and a random task. The level is soft:
+    a hard level's rows are scaled one by one, so a tiny hard row is a unit
+    row with a huge bound, which the closed form reaches exactly and the
+    regularized QP does not (it reports the level violated). The
+    orthogonal level comes first so that both paths start it from the same
+    point: a level the regularization dominates (a tiny row that both send
+    to the QP) amplifies a difference of round-off in its start.
+    """
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        n = int(rng.integers(2, 7))
+        m2 = int(rng.integers(1, n + 1))
+        Q = orthonormal(rng, n) if rng.random() < 0.5 else np.eye(n)[rng.permutation(n)]
+        J2 = Q[:m2] * rng.uniform(0.1, 10, (m2, 1))
+        if rng.random() < 0.2:
+            J2 = J2 + rng.choice([1e-16, 1e-14, 1e-12]) * rng.standard_normal(J2.shape)
+        if m2 > 1 and rng.random() < 0.4:
+            J2[0] *= rng.choice([1e-3, 1e-5, 1e-7, 1e-9, 1e-13])
+        lo, hi = np.full(m2, -np.inf), np.full(m2, np.inf)
+        for i in range(m2):
+            c, kind = rng.uniform(-2, 2), int(rng.integers(0, 4))
+            if kind == 0:
+                lo[i] = hi[i] = c
+            elif kind == 1:
+                lo[i] = c
+            elif kind == 2:
+                hi[i] = c
+            else:
+                lo[i], hi[i] = c - 0.3, c + 0.3
+        act = np.ones(m2)
+        if rng.random() < 0.5:
+            act = np.where(rng.random(m2) < 0.4, rng.choice([1e-12, 1e-6, 1e-3, 0.3]), 1.0)
+        levels = [Level(J2, lower=lo, upper=hi, activation=act)]
+        m1 = int(rng.integers(0, n))
+        if m1:
+            v = rng.standard_normal(m1)
+            levels.append(Level(rng.standard_normal((m1, n)), lower=v - 0.5, upper=v + 0.5))
+        levels.append(Level(rng.standard_normal((2, n)), rng.standard_normal(2)))
+        yield levels, bool(rng.random() < 0.5)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_the_closed_form_never_changes_a_solve_at_small_norms_and_activations(kernel):
+    """With and without the closed form, every solve ends alike: same status, same point.
+
+    The second algorithm is the level QP the cascade solves with
+    ``separable=False``. A row whose weighted squared norm is close to the
+    regularization (a small row, a row entering at a small activation with
+    ``weight_by_activation``) is left to that QP: there the rounds do not
+    reach the least-norm point, and a closed form taken anyway moved answers
+    by orders of magnitude (a velocity of 3e8 against 3 on one such level).
+    """
+    if kernel == "numba":
+        pytest.importorskip("numba")
+    mismatches = []
+    for trial, (levels, weighted) in enumerate(_edge_stacks(11, 250)):
+        options = dict(kernel=kernel, on_failure="return", weight_by_activation=weighted)
+        on = tpqp.Solver("hqp-daqp", **options).solve(levels)
+        off = tpqp.Solver("hqp-daqp", separable=False, **options).solve(levels)
+        if on.ok != off.ok:
+            mismatches.append((trial, on.status.name, off.status.name))
+        elif on.ok:
+            scale = 1.0 + float(np.abs(off.ydot).max())
+            if float(np.abs(on.ydot - off.ydot).max()) > 1e-9 * scale:
+                mismatches.append((trial, on.ydot.tolist(), off.ydot.tolist()))
+    assert not mismatches
+
+
+def test_a_row_near_the_regularization_goes_to_the_qp():
+    """A soft box row of scaled norm 5e-10 (above the rank tolerance): the QP decides it."""
+    J = np.array([[0.0, 4.1947e-09, 0.0], [0.0, 0.0, 8.5096], [2.1468, 0.0, 0.0]])
+    box = Level(J, lower=[-np.inf, -1.4589, -1.5824], upper=[-1.3749, -0.8589, -1.5824])
+    task = Level(np.array([[1.8048, -0.9708, 0.9976], [-0.2134, -0.1655, 1.8721]]), [-0.1954, 1.1469])
+    for kernel in ("numpy", "numba"):
+        on = tpqp.Solver("hqp-daqp", kernel=kernel).solve([box, task])
+        off = tpqp.Solver("hqp-daqp", kernel=kernel, separable=False).solve([box, task])
+        assert on.extras["paths"][0] == "qp:daqp"
+        np.testing.assert_allclose(on.ydot, off.ydot, rtol=0, atol=1e-10)
+        assert abs(on.ydot[1]) < 10.0  # not the 3e8 of the least-norm point
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_a_hard_level_holds_whatever_its_activations_with_weights(kernel):
+    """``weight_by_activation`` weighs soft levels only: a feasible hard level holds.
+
+    Its rows at activation 1e-6 once had slack weights of 1e-12, cheaper than
+    the regularization, and the level QP left them violated (reported
+    infeasible) although the rows can all hold, as the row values show here.
+    """
+    hard = Level(
+        np.array([[1.1592, 0.0], [0.0, 5.6768]]),
+        lower=[-0.5367, -np.inf],
+        upper=[-0.5367, -1.0047],
+        activation=[1e-6, 1e-6],
+        hard=True,
+    )
+    soft = Level(np.array([[1.0327, -1.7332]]), [0.4389])
+    last = Level(np.array([[1.4811, -0.1481], [0.6967, 0.9876]]), [1.3902, -0.2614])
+    for separable in (True, False):
+        solution = tpqp.Solver(
+            "hqp-daqp", kernel=kernel, weight_by_activation=True, separable=separable
+        ).solve([soft, hard, last])
+        assert solution.status is tpqp.Status.SOLVED
+        values = hard.J @ solution.ydot
+        assert abs(values[0] - (-0.5367)) <= 1e-12
+        assert values[1] <= -1.0047 + 1e-12

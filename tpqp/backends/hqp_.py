@@ -45,8 +45,9 @@ the profile's certificate tolerance) or the solve fails as infeasible.
 **Activations.** Rows with activation 0 are dropped. A fractional
 activation is, by default, a row fully enforced (the velocity-damper bound
 already encodes how hard an inequality pushes); with
-``weight_by_activation=True`` the row's slack cost is weighted by its
-activation, ``||A_k w_k||^2``, the bridge to iCAT.
+``weight_by_activation=True`` the row's slack cost on a soft level is
+weighted by its activation, ``||A_k w_k||^2``, the bridge to iCAT (a hard
+level's rows hold whatever their activation).
 """
 
 from __future__ import annotations
@@ -309,6 +310,9 @@ def minimum_norm_qp(y: np.ndarray, Z: np.ndarray, held: _Held) -> LevelQP:
 #: rows ``a_i, a_j`` count as orthogonal when ``|a_i . a_j| <= cosine |a_i| |a_j|``
 #: (:func:`separable_step`; the compiled ``tpqp.kernels.steps.SEPARABLE_COSINE``)
 SEPARABLE_COSINE = 1e-14
+#: the closed form needs ``w_i^2 |a_i|^2 >= margin * epsilon`` on every moving row
+#: (:func:`separable_step`; the compiled ``tpqp.kernels.steps.SEPARABLE_MARGIN``)
+SEPARABLE_MARGIN = 1e4
 
 
 def separable_step(
@@ -317,7 +321,9 @@ def separable_step(
     AiZ: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
+    wi: np.ndarray | None,
     row_tol: float,
+    regularization: float,
 ) -> np.ndarray | None:
     r"""The closed form of a level whose rows are pairwise orthogonal in ``z``; None if not.
 
@@ -336,7 +342,12 @@ def separable_step(
     |a_i|^2)`` per round), as the least-squares step is for a level of
     equality rows. A row that is zero in ``z`` cannot move and adds nothing
     (the QP leaves its slack where it is); a row of norm in ``(0, row_tol]``
-    is left to the QP (its answer there is its regularization's). Orthogonal:
+    is left to the QP (its answer there is its regularization's), and so is a
+    level with a row whose weighted squared norm ``w_i^2 |a_i|^2`` is below
+    ``SEPARABLE_MARGIN epsilon``: the rounds shrink that row's error by
+    ``epsilon / (epsilon + w_i^2 |a_i|^2)`` each, too slowly to reach this
+    point, which is taken only where it is the QP path's answer to round-off.
+    Orthogonal:
     ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``, so that a row misses its
     target by at most ``SEPARABLE_COSINE sqrt(m) |a_i| ||z||``, far below the
     round-off threshold of the level's fix.
@@ -347,13 +358,20 @@ def separable_step(
         AiZ: inequality rows in ``z``, shape (m_I, r).
         lo: their lower bounds minus their value at ``y``, shape (m_I,).
         hi: their upper bounds minus their value at ``y``, shape (m_I,).
+        wi: the inequality rows' slack weights (activations), or None (1).
         row_tol: the level's rank tolerance.
+        regularization: the level QP's ``epsilon``.
     """
     A = np.concatenate([Ae, AiZ])
     t = np.concatenate([te, np.minimum(np.maximum(0.0, lo), hi)])
     sq = np.einsum("ij,ij->i", A, A)
     norms = np.sqrt(sq)
     if ((sq > 0.0) & (norms <= row_tol)).any():
+        return None
+    w2 = np.ones(A.shape[0])  # the equality rows come weighted
+    if wi is not None:
+        w2[Ae.shape[0] :] = wi * wi
+    if ((sq > 0.0) & (w2 * sq < SEPARABLE_MARGIN * regularization)).any():
         return None
     off = np.abs(A @ A.T)
     np.fill_diagonal(off, 0.0)
@@ -444,7 +462,7 @@ def prepare_level(
                          np.zeros(0), y, None)  # fmt: skip
     r = Z.shape[1]
     eq, ineq = rows.eq, ~rows.eq
-    weights = rows.a if weighted else None
+    weights = rows.a if weighted and not level.hard else None  # soft levels' trade-offs
     Je, be = rows.J[eq], rows.lo[eq]
     Ji, li, ui = rows.J[ineq], rows.lo[ineq], rows.hi[ineq]
     Ae = Je @ Z
@@ -474,7 +492,8 @@ def prepare_level(
             path, y_new = "satisfied", y
     if y_new is None and separable and r and Ji.shape[0]:
         Jy = Ji @ y
-        z = separable_step(Aw, bw, Ji @ Z, li - Jy, ui - Jy, rows.row_tol)
+        wi = weights[ineq] if weights is not None else None
+        z = separable_step(Aw, bw, Ji @ Z, li - Jy, ui - Jy, wi, rows.row_tol, regularization)
         if z is not None:
             candidate = y + Z @ z
             if held.holds(candidate):
@@ -538,8 +557,9 @@ class HierarchicalQP(Backend):
         regularization: Tikhonov weight ``epsilon`` on ``||z||^2`` in every
             level's QP, keeping it strictly convex (quadprog needs it);
             small enough that :func:`tpqp.certify` passes.
-        weight_by_activation: weight each row's slack cost by its activation
-            (a bool).
+        weight_by_activation: weight each soft level row's slack cost by its
+            activation (a bool; a hard level's rows hold whatever their
+            activation).
         native: use tpqp's direct solver APIs where they exist (daqp,
             proxqp: warm-started objects kept per level between calls);
             False goes through ``qpsolvers.solve_problem`` (same answers).

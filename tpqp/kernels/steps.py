@@ -73,6 +73,9 @@ PATH_SEPARABLE = 8
 #: rows ``a_i, a_j`` count as orthogonal when ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``
 #: (see :func:`separable_step`)
 SEPARABLE_COSINE = 1e-14
+#: a row's squared (weighted) norm must be at least this many times the level QP's
+#: ``epsilon`` for the closed form (see :func:`separable_step`)
+SEPARABLE_MARGIN = 1e4
 
 
 @njit(cache=True)
@@ -135,7 +138,7 @@ def held_include(G, hlo, hhi, nh, y, margin):
 
 
 @njit(cache=True)
-def separable_step(Ae, te, AiZ, lo, hi, row_tol):
+def separable_step(Ae, te, AiZ, lo, hi, wi, row_tol, regularization):
     r"""The closed form of a level whose rows are pairwise orthogonal in ``z``.
 
     With the rows ``a_i`` of ``[A_e; J_I Z]`` pairwise orthogonal, a row of
@@ -156,7 +159,13 @@ def separable_step(Ae, te, AiZ, lo, hi, row_tol):
     point either way. A row that is zero in ``z`` cannot move (the QP leaves
     its slack where it is, as this point does); a row of norm at or below
     ``row_tol`` but not zero is not decided here: the QP's answer on it is its
-    regularization's, not a limit this point equals.
+    regularization's, not a limit this point equals. Nor is a row whose weighted
+    squared norm ``w_i^2 |a_i|^2`` is below ``SEPARABLE_MARGIN epsilon``: the
+    rounds shrink its error by ``epsilon / (epsilon + w_i^2 |a_i|^2)`` each,
+    too slowly to reach this point (a row entering at a small activation with
+    ``weight_by_activation``, a row a few orders below the level's largest):
+    the closed form is taken only where it is the QP path's answer to
+    round-off, ``(1e-4)^4`` relative after the first answer and three rounds.
 
     Orthogonal means ``|a_i . a_j| <= SEPARABLE_COSINE |a_i| |a_j|``: then row
     ``i`` misses its target by at most ``SEPARABLE_COSINE sqrt(m) |a_i| ||z||``
@@ -173,7 +182,9 @@ def separable_step(Ae, te, AiZ, lo, hi, row_tol):
         AiZ: inequality rows in ``z``, shape (m_I, r).
         lo: their lower bounds minus their value at ``y``, shape (m_I,).
         hi: their upper bounds minus their value at ``y``, shape (m_I,).
+        wi: the inequality rows' slack weights (activations, or ones), shape (m_I,).
         row_tol: the level's rank tolerance.
+        regularization: the level QP's ``epsilon``.
 
     Returns:
         ``(z, separable)``: the step (zeros when not separable) and whether
@@ -197,6 +208,9 @@ def separable_step(Ae, te, AiZ, lo, hi, row_tol):
     for i in range(m):
         s = gram[i, i]
         if s > 0.0 and np.sqrt(s) <= row_tol:
+            return z, False
+        w = wi[i - me] if i >= me else 1.0  # the equality rows come weighted
+        if s > 0.0 and w * w * s < SEPARABLE_MARGIN * regularization:
             return z, False
     for i in range(m):
         if gram[i, i] == 0.0:
@@ -241,7 +255,8 @@ def prepare_step(
         hard: whether the level is hard (rows scaled one by one, not by the
             largest row norm).
         rtol: rank tolerance relative to the scaled rows' Frobenius norm.
-        weighted: weight each row's cost by its activation.
+        weighted: weight each row's cost by its activation (a soft level's:
+            a hard level's rows hold whatever their activation).
         regularization: ``epsilon``, the weight of ``||z||^2`` in the level QP.
         y: current point, shape (n,).
         Z: free subspace, shape (n, r), C-contiguous.
@@ -265,6 +280,9 @@ def prepare_step(
         otherwise), and on ``PATH_QP`` the level QP (``H, f, C, lo, hi, x0``
         and its number of held rows; empty arrays otherwise).
     """
+    # a hard level's rows must hold whatever their activation: weights are for
+    # the trade-offs of soft levels
+    weigh = weighted and not hard
     m_all, n = J.shape
     r = Z.shape[1]
     # --- the rows that constrain anything (activation > 0, a finite bound), their
@@ -338,14 +356,16 @@ def prepare_step(
             for j in range(n):
                 Je[qe, j] = J[src, j] / d if d != 1.0 else J[src, j]
             be[qe] = lo_i
-            we[qe] = activation[src]
+            if weigh:
+                we[qe] = activation[src]
             qe += 1
         else:
             for j in range(n):
                 Ji[qi, j] = J[src, j] / d if d != 1.0 else J[src, j]
             li[qi] = lo_i
             ui[qi] = hi_i
-            wi[qi] = activation[src]
+            if weigh:
+                wi[qi] = activation[src]
             qi += 1
     # rtol times ||J||_F of the scaled rows: the largest row norm is 1 (or the rows
     # are 0), so their squares neither overflow nor all underflow
@@ -359,7 +379,7 @@ def prepare_step(
     row_tol = rtol * np.sqrt(s)
     Aw = Je @ Z  # BLAS: the dense products of a level are faster there than in loops
     bw = be - Je @ y
-    if weighted:
+    if weigh:
         for i in range(me):
             for j in range(r):
                 Aw[i, j] *= we[i]
@@ -414,7 +434,7 @@ def prepare_step(
                 jy += Ji[i, k] * y[k]
             lo_z[i] = li[i] - jy
             hi_z[i] = ui[i] - jy
-        z, ok = separable_step(Aw, bw, JiZ, lo_z, hi_z, row_tol)
+        z, ok = separable_step(Aw, bw, JiZ, lo_z, hi_z, wi, row_tol, regularization)
         if ok:
             candidate = y + Z @ z
             if _held_holds(G, hlo, hhi, nh, candidate, 0.0):
@@ -442,7 +462,7 @@ def prepare_step(
             v += Aw[i, j] * bw[i]
         f[j] = -v
     for i in range(mi):
-        H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weighted else 1.0
+        H[r + i, r + i] = max(wi[i] * wi[i], 1e-12) if weigh else 1.0
     Ch, hl, hh = _held_in_subspace(G, hlo, hhi, nh, y, Z, row_tol)
     nc = Ch.shape[0]
     C = np.zeros((nc + mi, nx))
