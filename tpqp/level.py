@@ -607,10 +607,21 @@ def split_checked(
     ``values_checked=True`` says the caller has run the same value test
     itself and it passed (the stack runs it compiled); it is not run again.
 
+    The compiled kernels read the stacked arrays as float64 C-contiguous ones
+    without another check, so that much of the layout is tested here (two
+    flags): an array in another memory order is copied into C order (its
+    values unchanged), one of another dtype is refused.
+
     Raises:
         ProblemError: a bad value: the constructor's message for the first
-            bad level (level, row, field).
+            bad level (level, row, field); ``J`` or ``V`` not float64.
     """
+    if not (J.flags.c_contiguous and V.flags.c_contiguous):
+        J, V = np.ascontiguousarray(J), np.ascontiguousarray(V)
+    if J.dtype != _FLOAT or V.dtype != _FLOAT:
+        field = "J" if J.dtype != _FLOAT else "V"
+        bad = J.dtype if field == "J" else V.dtype
+        raise ProblemError(f"split_checked: {field} must be a float64 array, got {bad}")
     if not values_checked and not _values_ok(J, V):
         for rows, flag, name in zip(slices, hard, names, strict=True):  # the first bad one raises
             Level(J[rows], V[0, rows], V[1, rows], V[2, rows], V[3, rows], flag, name)
