@@ -204,9 +204,15 @@ def test_compiled_nnls_matches_the_numpy_reference():
 
 
 # qp_calls of the compiled cascades on stack_of_tasks(0..19), recorded before the
-# incremental NNLS: the vertex levels' certificates, hence their rounds, are the same
+# incremental NNLS: the vertex levels' certificates, hence their rounds, are the same.
+# hqp on seeds 6, 11 and 13: one round fewer on the box level (2, was 3) since the
+# compiled polish and rounds solve their triangular systems by substitution, not a
+# pivoted LU: along the directions only epsilon curves that level's QP a round's step
+# is round-off over epsilon, so whether a round still moves the point by more than the
+# 1e-14 that counts as settled is round-off; the lower levels fix those directions and
+# the answer is the numpy cascade's to 1e-10 (asserted below)
 QP_CALLS = {
-    "hqp": [12, 12, 13, 12, 14, 12, 13, 13, 13, 12, 12, 13, 13, 13, 12, 12, 12, 12, 13, 12],
+    "hqp": [12, 12, 13, 12, 14, 12, 12, 13, 13, 12, 12, 12, 13, 12, 12, 12, 12, 12, 13, 12],
     "hqp-daqp": [12, 12, 13, 12, 14, 12, 13, 12, 13, 12, 12, 12, 13, 13, 12, 12, 12, 12, 13, 12],
     "hqp-quadprog": [
         12,

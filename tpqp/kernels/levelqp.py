@@ -346,6 +346,57 @@ def _passive_solve(T, cols, qb, k, out):
         out[:k] = np.linalg.solve(T[:k][:, cols[:k]], qb[:k])
 
 
+def _row_norms(C):
+    """The Euclidean norm of each row of ``C``, shape (m,)."""
+    return np.sqrt((C * C).sum(axis=1))
+
+
+def _r_solve(R, k, b):
+    """``R[:k, :k]^-1 b``, ``R`` upper triangular, shape (k,).
+
+    (LU of an upper triangular matrix is the matrix itself: the back
+    substitution of the compiled twin's loop.)
+    """
+    if not k:
+        return np.zeros(0)
+    return np.linalg.solve(np.ascontiguousarray(R[:k, :k]), b)
+
+
+def _rt_solve(R, k, b):
+    """``R[:k, :k]^-T b``, ``R`` upper triangular, shape (k,).
+
+    (The compiled twin: forward substitution on the transpose, never formed.)
+    """
+    if not k:
+        return np.zeros(0)
+    return np.linalg.solve(np.ascontiguousarray(R[:k, :k].T), b)
+
+
+def _cholesky(A):
+    """The lower Cholesky factor of ``A`` and whether ``A`` is positive definite.
+
+    LAPACK's ``potrf`` in both kernels (compiled, the same source): the rounds
+    solve with it three times, so a factor of other round-off (a loop's) moves
+    their point by ``cond(H)`` times that, past what the kernels' agreement
+    allows on a well-conditioned level.
+
+    Returns:
+        ``(L, ok)``: ``A = L L^T`` (shape (p, p)) and True, or an unspecified
+        ``L`` and False when a pivot is not positive.
+    """
+    try:
+        return np.linalg.cholesky(A), True
+    except Exception:  # not positive definite (numba catches Exception only)
+        return np.zeros((0, 0)), False
+
+
+def _cholesky_solve(L, b):
+    """``(L L^T)^-1 b`` by two triangular solves, ``L`` lower triangular."""
+    if not b.shape[0]:
+        return np.zeros(0)
+    return np.linalg.solve(L.T, np.linalg.solve(L, b))
+
+
 def _drop_column(q, T, cols, qb, k):
     """Remove the passive column in place ``q`` of the ``k`` factored ones, in place.
 
@@ -576,7 +627,7 @@ def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     cert_mu = np.zeros(0)
     cert_grad = np.zeros(0)
     cert_scale = 0.0
-    c_norm = np.sqrt((C * C).sum(axis=1)) if m else np.zeros(0)
+    c_norm = _row_norms(C)
     c_max = c_norm.max() if m else 0.0
     x_scale = 1.0 + np.abs(x).max() if n else 1.0
     cost_solver = 0.5 * (x @ (H @ x)) + f @ x
@@ -680,13 +731,12 @@ def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         Q1 = np.ascontiguousarray(Q[:, :k])
         xb = np.zeros(n)
         if k:
-            xb = Q1 @ np.linalg.solve(np.ascontiguousarray(R[:k, :k].T), bW)
+            xb = Q1 @ _rt_solve(R, k, bW)
         if n > k:
             Q2 = np.ascontiguousarray(Q[:, k:])
             rhs = -(Q2.T @ (H @ xb + f))
-            try:
-                L = np.linalg.cholesky(Hr)
-            except Exception:  # not positive definite on the free directions
+            L, definite = _cholesky(Hr)
+            if not definite:  # not positive definite on the free directions
                 if updates > 0:  # updated factors: refactor and try again
                     updates = n
                     pending, dropping = appended, dropped
@@ -695,7 +745,7 @@ def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
                     continue
                 code = POLISH_SINGULAR
                 break
-            u = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+            u = _cholesky_solve(L, rhs)
             xp = xb + Q2 @ u
         else:
             xp = xb
@@ -742,7 +792,7 @@ def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
         g_scale = 1.0 + np.abs(Hx).max() + np.abs(f).max() if n else 1.0
         lam = np.zeros(k)
         if k:
-            lam = np.linalg.solve(np.ascontiguousarray(R[:k, :k]), Q1.T @ grad)
+            lam = _r_solve(R, k, Q1.T @ grad)
         worst_d, worst_j = 0.0, -1
         for j in range(k):
             wrong = -lam[j] if side[rows[j]] < 0 else lam[j]
@@ -844,30 +894,6 @@ def _polish(H, f, C, lo, hi, x, x0, act_tol, max_rounds, max_iter):
     return xp, code, total, k, (cert_sides, cert_mu, cert_grad, cert_scale)
 
 
-def _lower_solve(L, b):
-    """``L^-1 b`` by forward substitution, ``L`` lower triangular (its upper part unread)."""
-    p = b.shape[0]
-    y = np.zeros(p)
-    for i in range(p):
-        s = b[i]
-        for j in range(i):
-            s -= L[i, j] * y[j]
-        y[i] = s / L[i, i]
-    return y
-
-
-def _upper_solve(U, b):
-    """``U^-1 b`` by back substitution, ``U`` upper triangular (its lower part unread)."""
-    p = b.shape[0]
-    y = np.zeros(p)
-    for i in range(p - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, p):
-            s -= U[i, j] * y[j]
-        y[i] = s / U[i, i]
-    return y
-
-
 def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
     """KKT certificate of a round's point on its working set (see :func:`working_set_rounds`).
 
@@ -886,7 +912,7 @@ def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
     t_d = 1e-10 * (1.0 + (np.abs(Hx).max() + np.abs(g).max() if n else 0.0))
     resid = grad.copy()
     if k:
-        lam = _upper_solve(Rk, Q1t @ grad)
+        lam = _r_solve(Rk, k, Q1t @ grad)
         for j in range(k):
             i = rows[j]
             resid -= lam[j] * C[i]
@@ -974,7 +1000,7 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
     """
     n = H.shape[0]
     m = C.shape[0]
-    c_norm = np.sqrt((C * C).sum(axis=1)) if m else np.zeros(0)
+    c_norm = _row_norms(C)
     Cx = C @ x
     side = _bound_sides(Cx, lo, hi, act_tol)  # the polish's starting working set
     idx = np.flatnonzero(side)
@@ -991,7 +1017,7 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
     Hx = H @ x
     grad = Hx + fx
     g_scale = 1.0 + np.abs(Hx).max() + np.abs(fx).max() if n else 1.0  # as the polish's
-    lam = _upper_solve(np.ascontiguousarray(R[:k, :k]), np.ascontiguousarray(Q[:, :k].T) @ grad)
+    lam = _r_solve(R, k, np.ascontiguousarray(Q[:, :k].T) @ grad)
     wrong = False
     for j in range(k):
         i = rows[j]
@@ -1045,15 +1071,13 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
     bW = np.where(side[rows] < 0, lo[rows], hi[rows])
     Rk = np.ascontiguousarray(R[:k, :k])
     Q1t = np.ascontiguousarray(Q[:, :k].T)
-    xb = Q1t.T @ _lower_solve(np.ascontiguousarray(Rk.T), bW) if k else np.zeros(n)
+    xb = Q1t.T @ _rt_solve(R, k, bW) if k else np.zeros(n)
     Q2 = np.ascontiguousarray(Q[:, k:])
     L = np.zeros((0, 0))
     if n > k:
-        try:
-            L = np.linalg.cholesky(Q2.T @ (H @ Q2))
-        except Exception:  # not positive definite on the free directions
+        L, definite = _cholesky(Q2.T @ (H @ Q2))
+        if not definite:  # not positive definite on the free directions
             return x.copy(), 0, False, k
-    Lt = np.ascontiguousarray(L.T)
     Q2t = np.ascontiguousarray(Q2.T)
     Hxb = H @ xb
     for t in range(rounds):
@@ -1062,8 +1086,7 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
             g[j] -= regularization * x[j]
         xn = xb.copy()
         if n > k:
-            u = _upper_solve(Lt, _lower_solve(L, -(Q2t @ (Hxb + g))))
-            xn += Q2 @ u
+            xn += Q2 @ _cholesky_solve(L, -(Q2t @ (Hxb + g)))
         if not _round_certified(H, g, C, lo, hi, xn, side, rows, Q1t, Rk, c_norm):
             return x, t, False, k
         step = np.abs(xn - x).max() if n else 0.0

@@ -5,10 +5,13 @@ reference stays the specification, and the tests cross-check the two on
 random and degenerate QPs. ``polish_qp``, ``working_set_rounds``,
 ``unbias_level`` and ``polish_level`` call the compiled helpers: each code object is compiled with
 the reference's globals, the helpers replaced by their compiled twins. The two
-Householder updates and the products and triangular solve of the nonnegative
-least squares' loop are written as loops here (the same arithmetic as the
-reference's vectorized expressions, without their temporary arrays; the
-tests compare them). Importing this module imports numba; it is imported on first
+Householder updates, the products and triangular solve of the nonnegative
+least squares' loop, the row norms, the triangular solves of the polish and of
+the rounds (numba's ``np.linalg.solve`` is an LU with pivoting, its copies and
+checks: 1-8 us on these sizes, a substitution 0.1-0.5 us) and the rounds'
+certificate are written as loops here (the same arithmetic as the reference's
+vectorized expressions, without their temporary arrays; the tests compare
+them). The Cholesky factor stays LAPACK's in both (see ``_cholesky``). Importing this module imports numba; it is imported on first
 use only, never by ``import tpqp``.
 """
 
@@ -97,6 +100,123 @@ def _passive_solve(T, cols, qb, k, out):
         out[i] = s / T[i, cols[i]]
 
 
+@njit(cache=True)
+def _row_norms(C):
+    """The Euclidean norm of each row of ``C``, shape (m,)."""
+    m, n = C.shape
+    out = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(n):
+            s += C[i, j] * C[i, j]
+        out[i] = np.sqrt(s)
+    return out
+
+
+@njit(cache=True)
+def _r_solve(R, k, b):
+    """``R[:k, :k]^-1 b`` by back substitution, ``R`` upper triangular."""
+    y = np.empty(k)
+    for i in range(k - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, k):
+            s -= R[i, j] * y[j]
+        y[i] = s / R[i, i]
+    return y
+
+
+@njit(cache=True)
+def _rt_solve(R, k, b):
+    """``R[:k, :k]^-T b`` by forward substitution on the transpose (never formed)."""
+    y = np.empty(k)
+    for i in range(k):
+        s = b[i]
+        for j in range(i):
+            s -= R[j, i] * y[j]
+        y[i] = s / R[i, i]
+    return y
+
+
+@njit(cache=True)
+def _cholesky_solve(L, b):
+    """``(L L^T)^-1 b``: forward then back substitution, ``L`` lower triangular."""
+    p = b.shape[0]
+    y = np.empty(p)
+    for i in range(p):
+        s = b[i]
+        for j in range(i):
+            s -= L[i, j] * y[j]
+        y[i] = s / L[i, i]
+    for i in range(p - 1, -1, -1):
+        s = y[i]
+        for j in range(i + 1, p):
+            s -= L[j, i] * y[j]
+        y[i] = s / L[i, i]
+    return y
+
+
+@njit(cache=True)
+def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
+    """The reference's round certificate in loops, without temporaries but two.
+
+    The same tests and tolerances (see :func:`tpqp.kernels.levelqp._round_certified`).
+    """
+    n = x.shape[0]
+    m = C.shape[0]
+    k = rows.shape[0]
+    grad = np.empty(n)
+    hx_inf = 0.0
+    g_inf = 0.0
+    x_inf = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * x[j]
+        hx_inf = max(hx_inf, abs(s))
+        g_inf = max(g_inf, abs(g[i]))
+        x_inf = max(x_inf, abs(x[i]))
+        grad[i] = s + g[i]
+    t_d = 1e-10 * (1.0 + (hx_inf + g_inf if n else 0.0))
+    if k:
+        lam = np.empty(k)
+        for j in range(k):
+            s = 0.0
+            for c in range(n):
+                s += Q1t[j, c] * grad[c]
+            lam[j] = s
+        for j in range(k - 1, -1, -1):  # R lam = Q1^T grad
+            s = lam[j]
+            for q in range(j + 1, k):
+                s -= Rk[j, q] * lam[q]
+            lam[j] = s / Rk[j, j]
+        for j in range(k):
+            i = rows[j]
+            for c in range(n):
+                grad[c] -= lam[j] * C[i, c]  # grad becomes the stationarity residual
+            if lo[i] == hi[i]:
+                continue  # an equality row: either sign
+            if (side[i] < 0 and lam[j] < -t_d) or (side[i] > 0 and lam[j] > t_d):
+                return False
+    for c in range(n):
+        if abs(grad[c]) > t_d:
+            return False
+    for i in range(m):
+        cx = 0.0
+        for c in range(n):
+            cx += C[i, c] * x[c]
+        t = 1e-12 * (1.0 + c_norm[i] * x_inf)
+        if side[i] != 0:
+            b = lo[i] if side[i] < 0 else hi[i]
+            if abs(cx - b) > t * (1.0 + abs(b)):
+                return False
+            continue
+        if np.isfinite(lo[i]) and lo[i] - cx > t * (1.0 + abs(lo[i])):
+            return False
+        if np.isfinite(hi[i]) and cx - hi[i] > t * (1.0 + abs(hi[i])):
+            return False
+    return True
+
+
 _globals = dict(vars(levelqp))
 _globals["_reflect_rows"] = _reflect_rows
 _globals["_reflect_columns"] = _reflect_columns
@@ -104,6 +224,11 @@ _globals["_transpose_times"] = _transpose_times
 _globals["_residual"] = _residual
 _globals["_tail_dual"] = _tail_dual
 _globals["_passive_solve"] = _passive_solve
+_globals["_row_norms"] = _row_norms
+_globals["_r_solve"] = _r_solve
+_globals["_rt_solve"] = _rt_solve
+_globals["_cholesky_solve"] = _cholesky_solve
+_globals["_round_certified"] = _round_certified
 # each compiled with the reference's globals, the helpers before their callers
 for _name in (
     "_working_set_qr",
@@ -114,10 +239,8 @@ for _name in (
     "_q_matrix",
     "_drop_column",
     "_nonnegative_combination",
-    "_lower_solve",
-    "_upper_solve",
-    "_round_certified",
     "_no_certificate",
+    "_cholesky",
     "_polish",
     "polish_qp",
     "_rounds",
