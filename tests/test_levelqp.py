@@ -596,3 +596,106 @@ def test_a_solver_point_past_a_row_may_be_cheaper_by_the_lagrangian_bound(kernel
     x, code, _used, _active = polish(H, f, C, lo, hi, past, np.array([-1.0]), 1e-9, 8, 60)
     assert int(code) in POLISH_EXACT
     assert abs(x[0]) <= 1e-15
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_triangular_solves_and_reflections_of_the_polish(seed):
+    """The helpers the compiled twin writes as loops (substitutions, ``Q^T g`` from the
+    reflectors, row norms, the largest change) against explicit products: the
+    residual of each solve, ``Q`` multiplied out from its reflectors; numpy and
+    compiled alike. A matrix that is not positive definite has no Cholesky factor."""
+    numba_twin = pytest.importorskip("tpqp.kernels.levelqp_numba")
+    from tpqp.kernels import levelqp
+
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(1, 14))
+    k = int(rng.integers(0, n + 1))
+    C = rng.standard_normal((k, n))
+    side = np.ones(k, dtype=np.int64)
+    c_norm = np.linalg.norm(C, axis=1)
+    kq, rows, R, V, tau = levelqp._working_set_qr(C, np.arange(k), c_norm, side)
+    assert kq == k  # random rows: independent
+    Q = np.eye(n)
+    for j in range(k):
+        Q = Q @ (np.eye(n) - tau[j] * np.outer(V[j], V[j]))
+    B = rng.standard_normal((n, n))
+    A = B @ B.T + 0.1 * np.eye(n)
+    L = np.linalg.cholesky(A)
+    b, g = rng.standard_normal(k), rng.standard_normal(n)
+    Rk = np.triu(R[:k, :k])
+    for build in (levelqp, numba_twin._globals):
+        get = build.get if isinstance(build, dict) else lambda name, b=build: getattr(b, name)
+        y = get("_r_solve")(R, np.int64(k), b)
+        np.testing.assert_allclose(Rk @ y, b, atol=1e-10 * (1 + np.abs(b).max(initial=0)))
+        y = get("_rt_solve")(R, np.int64(k), b)
+        np.testing.assert_allclose(Rk.T @ y, b, atol=1e-10 * (1 + np.abs(b).max(initial=0)))
+        u = get("_cholesky_solve")(L, g)
+        np.testing.assert_allclose(A @ u, g, atol=1e-10 * (1 + np.abs(g).max()))
+        factor, definite = get("_cholesky")(A)
+        assert definite
+        np.testing.assert_allclose(factor @ factor.T, A, atol=1e-12 * np.abs(A).max())
+        assert not get("_cholesky")(A - 2 * np.linalg.eigvalsh(A).max() * np.eye(n))[1]
+        np.testing.assert_allclose(
+            get("_qt_times")(V, tau, np.int64(k), g), (Q.T @ g)[:k], atol=1e-13 * np.abs(g).max()
+        )
+        np.testing.assert_allclose(get("_row_norms")(C), c_norm, rtol=1e-14)
+        step, size = get("_change")(g, b[:1].repeat(n) if k else np.zeros(n))
+        assert step == np.abs(g - (b[:1].repeat(n) if k else 0.0)).max()
+        assert size == np.abs(g).max()
+
+
+def test_the_compiled_round_certificate_decides_as_the_numpy_one():
+    """The rounds' KKT certificate (written as loops in the compiled twin) on 3000
+    points built around a known answer: working rows on their bounds with
+    multipliers of a known sign, the other rows inside or outside their bounds,
+    exact or perturbed by 100 times a tolerance. Both kernels decide the same, and
+    as the construction says."""
+    numba_twin = pytest.importorskip("tpqp.kernels.levelqp_numba")
+    from tpqp.kernels import levelqp
+
+    rng = np.random.default_rng(7)
+    decided = {True: 0, False: 0}
+    for _ in range(3000):
+        n = int(rng.integers(1, 10))
+        m = int(rng.integers(0, 12))
+        k = int(rng.integers(0, min(m, n) + 1))
+        C = rng.standard_normal((m, n))
+        x = rng.standard_normal(n)
+        B = rng.standard_normal((n, n))
+        H = B @ B.T + np.eye(n)
+        c_norm = np.linalg.norm(C, axis=1)
+        Cx = C @ x
+        side = np.zeros(m, dtype=np.int64)
+        side[:k] = rng.choice([-1, 1], k)
+        lo, hi = Cx - rng.uniform(0.1, 1, m), Cx + rng.uniform(0.1, 1, m)
+        lo[:k] = np.where(side[:k] < 0, Cx[:k], lo[:k])
+        hi[:k] = np.where(side[:k] > 0, Cx[:k], hi[:k])
+        # multipliers of the right sign: H x + g = C_W^T lam, lam <= 0 at an upper bound
+        lam = -side[:k] * rng.uniform(0.1, 1, k)
+        g = C[:k].T @ lam - H @ x
+        Qf, Rf = np.linalg.qr(C[:k].T, mode="complete") if k else (np.eye(n), np.zeros((n, 0)))
+        expected = True
+        case = rng.integers(0, 4)
+        if case == 1 and k:  # one multiplier of the wrong sign (the rows are independent)
+            j = rng.integers(0, k)
+            g -= 2 * lam[j] * C[j]
+            expected = False
+        elif case == 2 and m > k:  # an inactive row violated
+            i = rng.integers(k, m)
+            hi[i] = Cx[i] - 0.05
+            lo[i] = min(lo[i], hi[i] - 0.1)
+            expected = False
+        elif case == 3 and n > k:  # stationarity off by 100 tolerances, outside span(C_W^T)
+            q = Qf[:, k] / np.abs(Qf[:, k]).max()
+            g += 1e-8 * (1 + np.abs(H @ x).max() + np.abs(g).max()) * q
+            expected = False
+        rows = np.arange(k, dtype=np.int64)
+        Q1t = np.ascontiguousarray(Qf[:, :k].T)
+        Rk = np.ascontiguousarray(Rf[:k, :k])
+        args = (H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm)
+        a = levelqp._round_certified(*args)
+        b = numba_twin._globals["_round_certified"](*args)
+        assert a == b
+        assert a == expected
+        decided[bool(a)] += 1
+    assert min(decided.values()) > 500, decided

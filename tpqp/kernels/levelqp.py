@@ -351,6 +351,34 @@ def _row_norms(C):
     return np.sqrt((C * C).sum(axis=1))
 
 
+def _qt_times(V, tau, k, g):
+    """``(Q^T g)[:k]``, ``Q = H_0 ... H_{k-1}`` of :func:`_working_set_qr` (never formed).
+
+    The reflections applied to ``g`` in turn, ``H_0`` first: ``k n`` products
+    instead of the ``k n^2`` of forming ``Q``.
+    """
+    n = g.shape[0]
+    v = g.copy()
+    for j in range(k):
+        d = 0.0
+        for i in range(j, n):
+            d += V[j, i] * v[i]
+        d *= tau[j]
+        for i in range(j, n):
+            v[i] -= d * V[j, i]
+    return v[:k]
+
+
+def _change(a, b):
+    """``(max_i |a_i - b_i|, max_i |a_i|)`` (0 for empty vectors)."""
+    step = 0.0
+    size = 0.0
+    for i in range(a.shape[0]):
+        step = max(step, abs(a[i] - b[i]))
+        size = max(size, abs(a[i]))
+    return step, size
+
+
 def _r_solve(R, k, b):
     """``R[:k, :k]^-1 b``, ``R`` upper triangular, shape (k,).
 
@@ -1008,7 +1036,6 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
     order = idx[np.argsort(key)]
     at = side.copy()
     k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
-    Q = _q_matrix(V, tau, k, n)
     # x solves the QP of gradient fx: on the right working set its multipliers
     # have the right sign. Else (a degenerate vertex, where an independent subset
     # of the rows at a bound may have wrong signs, or a row near its bound that
@@ -1017,7 +1044,7 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
     Hx = H @ x
     grad = Hx + fx
     g_scale = 1.0 + np.abs(Hx).max() + np.abs(fx).max() if n else 1.0  # as the polish's
-    lam = _r_solve(R, k, np.ascontiguousarray(Q[:, :k].T) @ grad)
+    lam = _r_solve(R, k, _qt_times(V, tau, k, grad))  # Q is formed once, below
     wrong = False
     for j in range(k):
         i = rows[j]
@@ -1067,7 +1094,7 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
             idx = np.flatnonzero(side)
             order = idx[np.argsort(-weight[idx])]
             k, rows, R, V, tau = _working_set_qr(C, order, c_norm, side)
-            Q = _q_matrix(V, tau, k, n)
+    Q = _q_matrix(V, tau, k, n)
     bW = np.where(side[rows] < 0, lo[rows], hi[rows])
     Rk = np.ascontiguousarray(R[:k, :k])
     Q1t = np.ascontiguousarray(Q[:, :k].T)
@@ -1089,9 +1116,9 @@ def _rounds(H, f, C, lo, hi, x, fx, act_tol, regularization, r, rounds, certific
             xn += Q2 @ _cholesky_solve(L, -(Q2t @ (Hxb + g)))
         if not _round_certified(H, g, C, lo, hi, xn, side, rows, Q1t, Rk, c_norm):
             return x, t, False, k
-        step = np.abs(xn - x).max() if n else 0.0
+        step, size = _change(xn, x)
         x = xn
-        if step <= 1e-14 * (1.0 + (np.abs(x).max() if n else 0.0)):
+        if step <= 1e-14 * (1.0 + size):
             return x, t + 1, True, k
     return x, rounds, False, k
 

@@ -11,8 +11,9 @@ the rounds (numba's ``np.linalg.solve`` is an LU with pivoting, its copies and
 checks: 1-8 us on these sizes, a substitution 0.1-0.5 us) and the rounds'
 certificate are written as loops here (the same arithmetic as the reference's
 vectorized expressions, without their temporary arrays; the tests compare
-them). The Cholesky factor stays LAPACK's in both (see ``_cholesky``). Importing this module imports numba; it is imported on first
-use only, never by ``import tpqp``.
+them). The Cholesky factor stays LAPACK's in both (see ``_cholesky``).
+Importing this module imports numba; it is imported on first use only, never
+by ``import tpqp``.
 """
 
 from __future__ import annotations
@@ -240,6 +241,8 @@ for _name in (
     "_drop_column",
     "_nonnegative_combination",
     "_no_certificate",
+    "_qt_times",
+    "_change",
     "_cholesky",
     "_polish",
     "polish_qp",
