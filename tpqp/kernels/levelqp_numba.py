@@ -32,13 +32,17 @@ __all__ = ["polish_level", "polish_qp", "unbias_level", "working_set_rounds"]
 def _reflect_rows(X, w, tau, start):
     """``X <- X (I - tau w w^T)`` in place, ``w`` zero before entry ``start``."""
     p, n = X.shape
+    # X w column by column: the rows' sums are independent (no chain of dependent
+    # additions, each row's terms still added in the order of c)
+    d = np.zeros(p)
+    for c in range(start, n):
+        wc = w[c]
+        for r in range(p):
+            d[r] += X[r, c] * wc
     for r in range(p):
-        d = 0.0
+        a = tau * d[r]
         for c in range(start, n):
-            d += X[r, c] * w[c]
-        d *= tau
-        for c in range(start, n):
-            X[r, c] -= d * w[c]
+            X[r, c] -= a * w[c]
 
 
 @njit(cache=True)
@@ -105,12 +109,12 @@ def _passive_solve(T, cols, qb, k, out):
 def _row_norms(C):
     """The Euclidean norm of each row of ``C``, shape (m,)."""
     m, n = C.shape
-    out = np.empty(m)
+    out = np.zeros(m)
+    for j in range(n):  # column by column: the rows' sums are independent
+        for i in range(m):
+            out[i] += C[i, j] * C[i, j]
     for i in range(m):
-        s = 0.0
-        for j in range(n):
-            s += C[i, j] * C[i, j]
-        out[i] = np.sqrt(s)
+        out[i] = np.sqrt(out[i])
     return out
 
 
@@ -158,33 +162,29 @@ def _cholesky_solve(L, b):
 
 @njit(cache=True)
 def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
-    """The reference's round certificate in loops, without temporaries but two.
+    """The reference's round certificate with its scalar work in loops.
 
-    The same tests and tolerances (see :func:`tpqp.kernels.levelqp._round_certified`).
+    The same tests and tolerances (see :func:`tpqp.kernels.levelqp._round_certified`);
+    the three products ``H x``, ``Q_1^T (H x + g)`` and ``C x`` stay BLAS calls (a
+    dot product in a loop is a chain of dependent additions: several times
+    slower on the 60 variables of a stack-of-tasks level), the rest without
+    temporaries.
     """
     n = x.shape[0]
     m = C.shape[0]
     k = rows.shape[0]
-    grad = np.empty(n)
+    grad = H @ x
     hx_inf = 0.0
     g_inf = 0.0
     x_inf = 0.0
     for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += H[i, j] * x[j]
-        hx_inf = max(hx_inf, abs(s))
+        hx_inf = max(hx_inf, abs(grad[i]))
         g_inf = max(g_inf, abs(g[i]))
         x_inf = max(x_inf, abs(x[i]))
-        grad[i] = s + g[i]
+        grad[i] += g[i]
     t_d = 1e-10 * (1.0 + (hx_inf + g_inf if n else 0.0))
     if k:
-        lam = np.empty(k)
-        for j in range(k):
-            s = 0.0
-            for c in range(n):
-                s += Q1t[j, c] * grad[c]
-            lam[j] = s
+        lam = Q1t @ grad
         for j in range(k - 1, -1, -1):  # R lam = Q1^T grad
             s = lam[j]
             for q in range(j + 1, k):
@@ -201,19 +201,17 @@ def _round_certified(H, g, C, lo, hi, x, side, rows, Q1t, Rk, c_norm):
     for c in range(n):
         if abs(grad[c]) > t_d:
             return False
+    Cx = C @ x
     for i in range(m):
-        cx = 0.0
-        for c in range(n):
-            cx += C[i, c] * x[c]
         t = 1e-12 * (1.0 + c_norm[i] * x_inf)
         if side[i] != 0:
             b = lo[i] if side[i] < 0 else hi[i]
-            if abs(cx - b) > t * (1.0 + abs(b)):
+            if abs(Cx[i] - b) > t * (1.0 + abs(b)):
                 return False
             continue
-        if np.isfinite(lo[i]) and lo[i] - cx > t * (1.0 + abs(lo[i])):
+        if np.isfinite(lo[i]) and lo[i] - Cx[i] > t * (1.0 + abs(lo[i])):
             return False
-        if np.isfinite(hi[i]) and cx - hi[i] > t * (1.0 + abs(hi[i])):
+        if np.isfinite(hi[i]) and Cx[i] - hi[i] > t * (1.0 + abs(hi[i])):
             return False
     return True
 
