@@ -174,9 +174,7 @@ def checked_split(levels, order):
     )
     ends = np.cumsum([lv.m for lv in levels])
     slices = [slice(int(a), int(b)) for a, b in zip(np.r_[0, ends[:-1]], ends, strict=True)]
-    return split_checked(
-        J, V, slices, [lv.hard for lv in levels], [lv.name for lv in levels]
-    )
+    return split_checked(J, V, slices, [lv.hard for lv in levels], [lv.name for lv in levels])
 
 
 @pytest.mark.parametrize("backend", ["tp", "icat"])

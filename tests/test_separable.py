@@ -341,7 +341,9 @@ def test_a_row_near_the_regularization_goes_to_the_qp():
     """A soft box row of scaled norm 5e-10 (above the rank tolerance): the QP decides it."""
     J = np.array([[0.0, 4.1947e-09, 0.0], [0.0, 0.0, 8.5096], [2.1468, 0.0, 0.0]])
     box = Level(J, lower=[-np.inf, -1.4589, -1.5824], upper=[-1.3749, -0.8589, -1.5824])
-    task = Level(np.array([[1.8048, -0.9708, 0.9976], [-0.2134, -0.1655, 1.8721]]), [-0.1954, 1.1469])
+    task = Level(
+        np.array([[1.8048, -0.9708, 0.9976], [-0.2134, -0.1655, 1.8721]]), [-0.1954, 1.1469]
+    )
     for kernel in ("numpy", "numba"):
         on = tpqp.Solver("hqp-daqp", kernel=kernel).solve([box, task])
         off = tpqp.Solver("hqp-daqp", kernel=kernel, separable=False).solve([box, task])

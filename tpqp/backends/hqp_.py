@@ -451,9 +451,7 @@ def prepare_level(
         separable: try :func:`separable_step` (False: such a level solves its QP).
     """
     if kernel == "numba":
-        return _prepare_compiled(
-            k, level, y, Z, held, rtol, weighted, regularization, separable
-        )
+        return _prepare_compiled(k, level, y, Z, held, rtol, weighted, regularization, separable)
     n = y.shape[0]
     rows = select_rows(level, rtol)
     if rows is None:

@@ -223,8 +223,20 @@ def mv(A, x):  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=_CONTRACT)
 def tp_cascade(
-    J, xdot, act, offsets, n, form, rtol, damping, reg_threshold, reg_max, prefix, limit,
-    ranks, out,
+    J,
+    xdot,
+    act,
+    offsets,
+    n,
+    form,
+    rtol,
+    damping,
+    reg_threshold,
+    reg_max,
+    prefix,
+    limit,
+    ranks,
+    out,
 ):  # pragma: no cover - compiled
     """The ``tp`` cascade: ``rho += Q W^# (xdot - J rho)``, ``Q -= Q W^# W`` per level.
 
