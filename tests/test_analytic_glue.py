@@ -19,27 +19,14 @@ import numpy as np
 import pytest
 
 import tpqp
+from tests.problems import split_copy, stacked_arrays
 from tpqp.backends.tp_ import pack
-from tpqp.level import split_checked, split_levels, stacked_source
+from tpqp.level import split_checked, stacked_source
 from tpqp.problems import fuzz_case
 
 kernels = pytest.importorskip("tpqp.kernels.analytic")
 
 KINDS = ("random", "degenerate", "conflicting", "scaled")
-
-
-def split_copy(levels):
-    """The same levels from one split_levels call."""
-    J = np.concatenate([lv.J for lv in levels])
-    V = np.array(
-        [
-            np.concatenate([getattr(lv, field) for lv in levels])
-            for field in ("xdot", "activation", "lower", "upper")
-        ]
-    )
-    return split_levels(
-        J, V, [lv.m for lv in levels], [lv.hard for lv in levels], [lv.name for lv in levels]
-    )
 
 
 def soft_stacks(count=120):
@@ -160,23 +147,6 @@ def test_with_numba_jit_disabled_the_backends_run_the_kernels_as_python():
     assert run.stdout.strip() == "ok"
 
 
-def checked_split(levels, order):
-    """The same levels from one ``split_checked`` call, its arrays in memory ``order``."""
-    J = np.asarray(np.concatenate([lv.J for lv in levels]), order=order)
-    V = np.asarray(
-        np.array(
-            [
-                np.concatenate([getattr(lv, field) for lv in levels])
-                for field in ("xdot", "activation", "lower", "upper")
-            ]
-        ),
-        order=order,
-    )
-    ends = np.cumsum([lv.m for lv in levels])
-    slices = [slice(int(a), int(b)) for a, b in zip(np.r_[0, ends[:-1]], ends, strict=True)]
-    return split_checked(J, V, slices, [lv.hard for lv in levels], [lv.name for lv in levels])
-
-
 @pytest.mark.parametrize("backend", ["tp", "icat"])
 def test_split_checked_arrays_in_fortran_order_give_the_packing_answer(backend):
     """The compiled entry reads C-ordered float64 rows unchecked: other orders are copied.
@@ -188,7 +158,9 @@ def test_split_checked_arrays_in_fortran_order_give_the_packing_answer(backend):
     for levels in STACKS[:60]:
         reference = tpqp.Solver(backend, kernel="numpy").solve(levels)
         for order in ("F", "C"):
-            split = checked_split(levels, order)
+            J, V, slices = stacked_arrays(levels, order)
+            hard, names = [lv.hard for lv in levels], [lv.name for lv in levels]
+            split = split_checked(J, V, slices, hard, names)
             solution = tpqp.Solver(backend).solve(split)
             assert solution.status is reference.status
             assert solution.ranks == reference.ranks
@@ -197,15 +169,7 @@ def test_split_checked_arrays_in_fortran_order_give_the_packing_answer(backend):
 
 def test_split_checked_refuses_arrays_that_are_not_float64():
     levels = STACKS[0]
-    J = np.concatenate([lv.J for lv in levels])
-    V = np.array(
-        [
-            np.concatenate([getattr(lv, field) for lv in levels])
-            for field in ("xdot", "activation", "lower", "upper")
-        ]
-    )
-    ends = np.cumsum([lv.m for lv in levels])
-    slices = [slice(int(a), int(b)) for a, b in zip(np.r_[0, ends[:-1]], ends, strict=True)]
+    J, V, slices = stacked_arrays(levels)
     hard, names = [lv.hard for lv in levels], [lv.name for lv in levels]
     with pytest.raises(tpqp.ProblemError, match="J must be a float64 array, got float32"):
         split_checked(J.astype(np.float32), V, slices, hard, names)

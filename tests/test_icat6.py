@@ -15,25 +15,11 @@ import numpy as np
 import pytest
 
 import tpqp
+from tests.problems import split_copy
 from tpqp import Status
-from tpqp.level import split_levels
 from tpqp.problems import fuzz_case
 
 kernels = pytest.importorskip("tpqp.kernels.analytic")
-
-
-def split_copy(levels):
-    """The same levels from one split_levels call."""
-    J = np.concatenate([lv.J for lv in levels])
-    V = np.array(
-        [
-            np.concatenate([getattr(lv, field) for lv in levels])
-            for field in ("xdot", "activation", "lower", "upper")
-        ]
-    )
-    return split_levels(
-        J, V, [lv.m for lv in levels], [lv.hard for lv in levels], [lv.name for lv in levels]
-    )
 
 
 def soft_case():

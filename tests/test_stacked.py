@@ -25,25 +25,17 @@ import numpy as np
 import pytest
 
 import tpqp
+from tests.problems import split_copy
 from tpqp import Level, ProblemError, Solution, Status
 from tpqp.backends.hqp_ import HierarchicalQP
 from tpqp.exceptions import FrozenLevelError
-from tpqp.level import split_levels, stacked_source
+from tpqp.level import stacked_source
 from tpqp.problems import FUZZ_KINDS, fuzz_case
 
 FIELDS = ("xdot", "activation", "lower", "upper")
 SIZES = (4, 7, 13)
 SEEDS = range(15)  # 7 kinds x 3 sizes x 15 seeds = 315 stacks
 CASES = [(kind, n, seed) for kind in FUZZ_KINDS for n in SIZES for seed in SEEDS]
-
-
-def split_copy(levels: list[Level]) -> list[Level]:
-    """The same levels from one split_levels call (fresh stacked arrays)."""
-    J = np.concatenate([lv.J for lv in levels])
-    V = np.array([np.concatenate([getattr(lv, field) for lv in levels]) for field in FIELDS])
-    return split_levels(
-        J, V, [lv.m for lv in levels], [lv.hard for lv in levels], [lv.name for lv in levels]
-    )
 
 
 def one_by_one(levels: list[Level]) -> list[Level]:
