@@ -144,20 +144,14 @@ def _rt_solve(R, k, b):
 
 @njit(cache=True)
 def _cholesky_solve(L, b):
-    """``(L L^T)^-1 b``: forward then back substitution, ``L`` lower triangular."""
+    """``(L L^T)^-1 b``: forward then back substitution, ``L`` lower triangular.
+
+    ``L^T`` is the upper triangular factor the two substitutions above take
+    (a view: the same entries, read in the same order).
+    """
     p = b.shape[0]
-    y = np.empty(p)
-    for i in range(p):
-        s = b[i]
-        for j in range(i):
-            s -= L[i, j] * y[j]
-        y[i] = s / L[i, i]
-    for i in range(p - 1, -1, -1):
-        s = y[i]
-        for j in range(i + 1, p):
-            s -= L[j, i] * y[j]
-        y[i] = s / L[i, i]
-    return y
+    R = L.T
+    return _r_solve(R, p, _rt_solve(R, p, b))
 
 
 @njit(cache=True)
